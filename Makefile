@@ -1,0 +1,27 @@
+# hsv_rom_sim: `make setup` (virtual environment), `make test` (the suite), `make demo`.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: setup test test-all demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): setup.py setup.cfg package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade "pip>=23" "setuptools>=64" wheel
+	$(PY) -m pip install -q -e '.[ros,test]'
+	touch $(STAMP)
+
+test: setup
+	$(PY) -m pytest -q -W error::numpy.ComplexWarning test
+
+test-all: setup
+	$(PY) -m pytest -q -W error::numpy.ComplexWarning -m "slow or not slow" test
+
+demo: setup
+	$(PY) -m hsv_rom_sim.demo
+
+clean:
+	rm -rf build install log .pytest_cache

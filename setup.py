@@ -1,0 +1,67 @@
+"""ament_python package setup for hsv_rom_sim.
+
+`colcon build` on a ROS 2 Jazzy install gives `ros2 run hsv_rom_sim <executable>`;
+`pip install -e .[ros,test]` gives the same executables as console scripts.
+Dependencies are declared here once; the ROS 2 wheels are the `ros` extra because a ROS 2
+install provides rclpy and the messages itself.
+"""
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'hsv_rom_sim'
+
+EXECUTABLES = {
+    'sim_node': 'hsv_rom_sim.ros.sim_node:main',
+    'train_node': 'hsv_rom_sim.ros.train_node:main',
+    'replay_node': 'hsv_rom_sim.ros.replay_node:main',
+    'maneuver_node': 'hsv_rom_sim.ros.maneuver_node:main',
+    'analyze': 'hsv_rom_sim.analysis.cli:main',
+    'sample': 'hsv_rom_sim.sampling.cli:main',
+    'monte_carlo': 'hsv_rom_sim.campaign.cli:main',
+}
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks']),
+    package_data={package_name: ['models/*.npz', 'models/*.json', 'config/*.yaml']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
+    ],
+    python_requires='>=3.10',
+    install_requires=[
+        'numpy>=1.26',
+        'scipy>=1.11',
+        'PyYAML>=6',
+        'mcap>=1.1',
+        'matplotlib>=3.7',
+    ],
+    extras_require={
+        'ros': [
+            'ros-jazzy-rclpy[fastrtps]',
+            'ros-jazzy-common-interfaces',
+        ],
+        'test': [
+            'pytest>=7',
+            'hypothesis>=6',
+            'rosbags>=0.10',
+            'mcap-ros2-support>=0.5',
+            'colcon-core',
+            'colcon-ros',
+        ],
+        'bench': ['pysindy'],
+        'dask': ['dask[distributed]'],
+    },
+    zip_safe=True,
+    maintainer='hsv_rom_sim maintainers',
+    maintainer_email='maintainers@hsv-rom-sim.invalid',
+    description='SVD reduced-order model simulation of a flexible hypersonic vehicle for ROS 2',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [f'{name} = {target}' for name, target in EXECUTABLES.items()],
+    },
+)
