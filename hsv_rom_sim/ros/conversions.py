@@ -1,0 +1,218 @@
+"""Frame conversions between the model's state (body FRD, earth NED) and ROS messages (REP 103/105).
+
+Pure numpy, no rclpy: the sim node uses these to fill messages and ``analyze export`` uses the
+inverses to recover the model's native state vector from a recorded ``nav_msgs/Odometry``.
+
+Conventions
+- Model (flight mechanics, plant-notes.md): position ``x y z`` in an earth frame NED (north, east,
+  down), body velocity ``u v w`` and rates ``p q r`` in the body frame FRD (forward, right, down),
+  attitude as Euler angles 3-2-1 ``phi theta psi`` (roll, pitch, yaw; rad) of body FRD in NED.
+- ROS (REP 103/105): ``odom`` frame ENU (east, north, up), ``base_link`` FLU (forward, left, up);
+  Odometry pose in ``odom``, twist in ``base_link``. Quaternions are ordered ``(x, y, z, w)`` as in
+  geometry_msgs/Quaternion; every quaternion returned here has ``w >= 0``.
+
+Every function is batch-first: arrays of shape ``(..., k)`` in, ``(..., k')`` out, no loop over
+samples. Angles are radians.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "RIGID_STATE_NAMES", "MODAL_STATE_NAMES", "STATE_NAMES", "STATE_UNITS",
+    "ned_to_enu", "enu_to_ned", "frd_to_flu", "flu_to_frd",
+    "quat_multiply", "quat_conjugate", "quat_normalize", "quat_to_matrix",
+    "euler321_to_quat", "quat_to_euler321", "euler321_to_dcm",
+    "ned_frd_quat_to_enu_flu", "enu_flu_quat_to_ned_frd",
+    "OdomArrays", "rigid_state_to_odom", "odom_to_rigid_state",
+]
+
+#: The model's rigid-body states, in the order of the state vector.
+RIGID_STATE_NAMES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r", "x", "y", "z", "phi", "theta", "psi")
+#: The two elastic modes (amplitude, then rate) that follow the rigid states.
+MODAL_STATE_NAMES: tuple[str, ...] = ("eta1", "eta2", "eta1dot", "eta2dot")
+#: The full 16-state vector of the IC3X ROM (Table 3 of the paper).
+STATE_NAMES: tuple[str, ...] = RIGID_STATE_NAMES + MODAL_STATE_NAMES
+STATE_UNITS: dict[str, str] = {
+    "u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r": "rad/s",
+    "x": "m", "y": "m", "z": "m", "phi": "rad", "theta": "rad", "psi": "rad",
+    "eta1": "1", "eta2": "1", "eta1dot": "1/s", "eta2dot": "1/s",
+}
+
+_S = np.sqrt(0.5)
+# q_enu_ned: rotation taking NED coordinates to ENU (180 deg about (1, 1, 0)/sqrt 2), xyzw.
+_Q_ENU_NED = np.array([_S, _S, 0.0, 0.0])
+# q_frd_flu: rotation taking FLU coordinates to FRD (180 deg about x), xyzw.
+_Q_FRD_FLU = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _last3(v: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"{name}: expected shape (..., 3), got {a.shape}")
+    return a
+
+
+def _last4(q: np.ndarray, name: str) -> np.ndarray:
+    a = np.asarray(q, dtype=float)
+    if a.shape[-1:] != (4,):
+        raise ValueError(f"{name}: expected a quaternion array of shape (..., 4) (x, y, z, w), got {a.shape}")
+    return a
+
+
+def ned_to_enu(v: np.ndarray) -> np.ndarray:
+    """NED vector(s) (..., 3) -> ENU: (e, n, u) = (y, x, -z)."""
+    a = _last3(v, "ned_to_enu")
+    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+
+
+def enu_to_ned(v: np.ndarray) -> np.ndarray:
+    """ENU vector(s) (..., 3) -> NED: (n, e, d) = (y, x, -z)."""
+    a = _last3(v, "enu_to_ned")
+    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+
+
+def frd_to_flu(v: np.ndarray) -> np.ndarray:
+    """Body FRD vector(s) (..., 3) -> FLU: (x, -y, -z). Also maps rates (p, q, r) -> (p, -q, -r)."""
+    a = _last3(v, "frd_to_flu")
+    return a * np.array([1.0, -1.0, -1.0])
+
+
+def flu_to_frd(v: np.ndarray) -> np.ndarray:
+    """Body FLU vector(s) (..., 3) -> FRD: (x, -y, -z)."""
+    a = _last3(v, "flu_to_frd")
+    return a * np.array([1.0, -1.0, -1.0])
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (..., 4) in (x, y, z, w) order."""
+    a = _last4(a, "quat_multiply a")
+    b = _last4(b, "quat_multiply b")
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ], axis=-1)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """Conjugate (inverse of a unit quaternion), (..., 4) xyzw."""
+    return _last4(q, "quat_conjugate") * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion(s) with w >= 0 (the same rotation), (..., 4) xyzw. Zero norm is an error."""
+    q = _last4(q, "quat_normalize")
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(n == 0) or not np.all(np.isfinite(n)):
+        raise ValueError("quat_normalize: quaternion with zero or non-finite norm")
+    q = q / n
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (..., 3, 3) of unit quaternion(s) (..., 4) xyzw (v_parent = R v_child)."""
+    q = quat_normalize(q)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+def euler321_to_quat(euler: np.ndarray) -> np.ndarray:
+    """Euler 3-2-1 angles (..., 3) = (phi, theta, psi) [rad] -> quaternion (..., 4) xyzw of body FRD in NED."""
+    e = _last3(euler, "euler321_to_quat")
+    h = 0.5 * e
+    cr, cp, cy = np.cos(h[..., 0]), np.cos(h[..., 1]), np.cos(h[..., 2])
+    sr, sp, sy = np.sin(h[..., 0]), np.sin(h[..., 1]), np.sin(h[..., 2])
+    q = np.stack([
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    ], axis=-1)
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def quat_to_euler321(q: np.ndarray) -> np.ndarray:
+    """Quaternion (..., 4) xyzw of body FRD in NED -> Euler 3-2-1 (phi, theta, psi) [rad].
+
+    phi, psi in (-pi, pi], theta in [-pi/2, pi/2]; theta uses atan2(sin, cos) with
+    cos = hypot(R33, R32), which stays accurate near the poles (unlike arcsin).
+    """
+    x, y, z, w = np.moveaxis(quat_normalize(q), -1, 0)
+    r32 = 2.0 * (w * x + y * z)
+    r33 = 1.0 - 2.0 * (x * x + y * y)
+    s_theta = 2.0 * (w * y - z * x)
+    phi = np.arctan2(r32, r33)
+    theta = np.arctan2(s_theta, np.hypot(r32, r33))
+    psi = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([phi, theta, psi], axis=-1)
+
+
+def euler321_to_dcm(euler: np.ndarray) -> np.ndarray:
+    """C_nb (..., 3, 3): body FRD -> NED direction cosine matrix of Euler 3-2-1 (phi, theta, psi)."""
+    e = _last3(euler, "euler321_to_dcm")
+    cr, cp, cy = np.cos(e[..., 0]), np.cos(e[..., 1]), np.cos(e[..., 2])
+    sr, sp, sy = np.sin(e[..., 0]), np.sin(e[..., 1]), np.sin(e[..., 2])
+    return np.stack([
+        np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], axis=-1),
+        np.stack([cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy], axis=-1),
+        np.stack([-sp, sr * cp, cr * cp], axis=-1),
+    ], axis=-2)
+
+
+def ned_frd_quat_to_enu_flu(q_ned_frd: np.ndarray) -> np.ndarray:
+    """Attitude of body FRD in NED -> attitude of base_link FLU in odom ENU, (..., 4) xyzw."""
+    q = quat_multiply(quat_multiply(_Q_ENU_NED, _last4(q_ned_frd, "q_ned_frd")), _Q_FRD_FLU)
+    return quat_normalize(q)
+
+
+def enu_flu_quat_to_ned_frd(q_enu_flu: np.ndarray) -> np.ndarray:
+    """Attitude of base_link FLU in odom ENU -> attitude of body FRD in NED, (..., 4) xyzw."""
+    q = quat_multiply(quat_multiply(quat_conjugate(_Q_ENU_NED), _last4(q_enu_flu, "q_enu_flu")),
+                      quat_conjugate(_Q_FRD_FLU))
+    return quat_normalize(q)
+
+
+@dataclass(frozen=True)
+class OdomArrays:
+    """nav_msgs/Odometry content as arrays: pose in odom ENU, twist in base_link FLU (SI)."""
+
+    position_enu: np.ndarray      # (..., 3) m
+    orientation_xyzw: np.ndarray  # (..., 4) unit quaternion of base_link in odom
+    linear_flu: np.ndarray        # (..., 3) m/s
+    angular_flu: np.ndarray       # (..., 3) rad/s
+
+
+def rigid_state_to_odom(x: np.ndarray) -> OdomArrays:
+    """Rigid state (..., >=12) ordered as RIGID_STATE_NAMES (FRD/NED) -> OdomArrays (ENU/FLU).
+
+    Extra trailing columns (e.g. the modal states) are ignored.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.shape[-1] < 12:
+        raise ValueError(f"rigid_state_to_odom: need >= 12 states {RIGID_STATE_NAMES}, got shape {x.shape}")
+    return OdomArrays(
+        position_enu=ned_to_enu(x[..., 6:9]),
+        orientation_xyzw=ned_frd_quat_to_enu_flu(euler321_to_quat(x[..., 9:12])),
+        linear_flu=frd_to_flu(x[..., 0:3]),
+        angular_flu=frd_to_flu(x[..., 3:6]),
+    )
+
+
+def odom_to_rigid_state(position_enu: np.ndarray, orientation_xyzw: np.ndarray,
+                        linear_flu: np.ndarray, angular_flu: np.ndarray) -> np.ndarray:
+    """Inverse of rigid_state_to_odom: Odometry arrays (ENU/FLU) -> rigid state (..., 12) FRD/NED."""
+    uvw = flu_to_frd(linear_flu)
+    pqr = flu_to_frd(angular_flu)
+    xyz = enu_to_ned(position_enu)
+    euler = quat_to_euler321(enu_flu_quat_to_ned_frd(orientation_xyzw))
+    return np.concatenate(np.broadcast_arrays(uvw, pqr, xyz, euler), axis=-1)
