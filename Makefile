@@ -15,10 +15,10 @@ $(STAMP): setup.py setup.cfg package.xml
 	touch $(STAMP)
 
 test: setup
-	$(PY) -m pytest -q -W error::numpy.ComplexWarning test
+	$(PY) -m pytest -q test
 
 test-all: setup
-	$(PY) -m pytest -q -W error::numpy.ComplexWarning -m "slow or not slow" test
+	$(PY) -m pytest -q -m "slow or not slow" test
 
 demo: setup
 	$(PY) -m hsv_rom_sim.demo

@@ -198,6 +198,13 @@ class Plant(ABC):
         """JSON-serialisable parameters that define this plant instance."""
         return {}
 
+    def jacobian_sparsity(self) -> np.ndarray | None:
+        """Structural non-zeros (n, n + m) of [A B], or None if unknown (dense).
+
+        Where given, complex-step columns that touch disjoint rows share one evaluation.
+        """
+        return None
+
     def jacobians_exact(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closed-form A (N, n, n) and B (N, n, m), where the plant has them."""
         raise NotImplementedError(f"plant {self.plant_id!r} has no closed-form Jacobians")

@@ -89,11 +89,12 @@ class SpringMassChain(Plant):
 
     # --- model -----------------------------------------------------------------------------
     def spring_force(self, e: np.ndarray) -> np.ndarray:
-        """F(e) = sum_j a_j e^j by Horner's rule; complex-safe."""
-        acc = self._a[-1] * np.ones_like(e)
+        """F(e) = sum_j a_j e^j by Horner's rule, in place; complex-safe."""
+        acc = self._a[-1] * e
         for a in self._a[-2::-1]:
-            acc = acc * e + a
-        return acc * e
+            acc += a
+            acc *= e
+        return acc
 
     def spring_stiffness(self, e: np.ndarray) -> np.ndarray:
         """dF/de = sum_j j a_j e^(j-1)."""
@@ -106,20 +107,43 @@ class SpringMassChain(Plant):
     def _elongations(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.n_masses
         x, v = X[:, :n], X[:, n:]
-        zero = np.zeros_like(x[:, :1])
-        e = x - np.concatenate([zero, x[:, :-1]], axis=1)
-        de = v - np.concatenate([zero, v[:, :-1]], axis=1)
+        e = np.empty_like(x)
+        de = np.empty_like(v)
+        e[:, 0] = x[:, 0]
+        de[:, 0] = v[:, 0]
+        np.subtract(x[:, 1:], x[:, :-1], out=e[:, 1:])
+        np.subtract(v[:, 1:], v[:, :-1], out=de[:, 1:])
         return e, de
 
     def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Rates (N, 2n) of eq. 14 for X (N, 2n), U (N, 1)."""
         n = self.n_masses
         e, de = self._elongations(X)
-        t = self.spring_force(e) + self.damping * de          # tension of each link (N, n)
-        nxt = np.concatenate([t[:, 1:], np.zeros_like(t[:, :1])], axis=1)
-        force = nxt - t
-        force[:, -1] = force[:, -1] + U[:, 0]
-        return np.concatenate([X[:, n:], force / self.mass_kg], axis=1)
+        t = self.spring_force(e)                     # tension of each link (N, n)
+        de *= self.damping
+        t += de
+        out = np.empty(X.shape, dtype=np.result_type(X, U, float))
+        out[:, :n] = X[:, n:]
+        acc = out[:, n:]
+        np.negative(t, out=acc)
+        acc[:, :-1] += t[:, 1:]
+        acc[:, -1] += U[:, 0]
+        acc *= 1.0 / self.mass_kg
+        return out
+
+    def jacobian_sparsity(self) -> np.ndarray:
+        """Structural non-zeros (2n, 2n + 1) of [A B]: banded, used to colour complex-step columns."""
+        n = self.n_masses
+        S = np.zeros((2 * n, 2 * n + 1), dtype=bool)
+        i = np.arange(n)
+        S[i, n + i] = True
+        for off in (-1, 0, 1):
+            j = i + off
+            ok = (j >= 0) & (j < n)
+            S[n + i[ok], j[ok]] = True
+            S[n + i[ok], n + j[ok]] = True
+        S[2 * n - 1, 2 * n] = True
+        return S
 
     def jacobians_exact(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closed-form A (N, 2n, 2n) and B (N, 2n, 1) of eq. 14."""

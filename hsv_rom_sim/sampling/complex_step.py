@@ -15,12 +15,53 @@ import numpy as np
 
 from ..plants.base import Plant
 
-__all__ = ["jacobians", "complex_step_jacobians", "central_difference_jacobians",
+__all__ = ["jacobians", "complex_step_jacobians", "central_difference_jacobians", "column_groups",
            "DEFAULT_STEP", "DEFAULT_MAX_ROWS"]
 
 DEFAULT_STEP = 1e-30
-#: Perturbed rows evaluated per plant call (bounds memory: rows * (n + m) complex values).
-DEFAULT_MAX_ROWS = 1 << 15
+#: Perturbed rows evaluated per plant call (bounds memory; small chunks stay in cache).
+DEFAULT_MAX_ROWS = 1 << 11
+
+
+def column_groups(sparsity: np.ndarray | None, width: int) -> np.ndarray:
+    """Greedy colouring: group index (width,) per column; columns of a group touch disjoint rows.
+
+    With no sparsity pattern every column is its own group (dense Jacobian).
+    """
+    if sparsity is None:
+        return np.arange(width)
+    S = np.asarray(sparsity, dtype=bool)
+    if S.ndim != 2 or S.shape[1] != width:
+        raise ValueError(f"jacobian_sparsity: expected shape (n, {width}), got {S.shape}")
+    group = np.empty(width, dtype=int)
+    rows_of: list[np.ndarray] = []
+    for j in range(width):
+        for g, used in enumerate(rows_of):
+            if not np.any(used & S[:, j]):
+                used |= S[:, j]
+                group[j] = g
+                break
+        else:
+            rows_of.append(S[:, j].copy())
+            group[j] = len(rows_of) - 1
+    return group
+
+
+def _colouring(plant: Plant, w: int, h: float):
+    """(sparsity mask or None, column group (w,), complex steps (G, w)), cached on the plant."""
+    cached = getattr(plant, "_complex_step_colouring", None)
+    if cached is None or cached[0] != (w, h):
+        sparsity = plant.jacobian_sparsity()
+        group = column_groups(sparsity, w)
+        step = np.zeros((int(group.max()) + 1, w))
+        step[group, np.arange(w)] = h                             # one direction per colour
+        mask = None if sparsity is None else np.asarray(sparsity, dtype=bool)
+        cached = ((w, h), mask, group, 1j * step)
+        try:
+            plant._complex_step_colouring = cached
+        except AttributeError:
+            pass
+    return cached[1:]
 
 
 def _points_per_chunk(width: int, max_rows: int) -> int:
@@ -40,12 +81,16 @@ def complex_step_jacobians(plant: Plant, X: np.ndarray, U: np.ndarray, h: float 
     w = n + m
     Z = np.concatenate([X, U], axis=1)
     J = np.empty((N, n, w))
-    step = (1j * h) * np.eye(w)
-    per = _points_per_chunk(w, max_rows)
+    mask, group, step = _colouring(plant, w, h)
+    G = step.shape[0]
+    per = _points_per_chunk(G, max_rows)
     for s in range(0, N, per):
-        zc = (Z[s:s + per, None, :] + step).reshape(-1, w)       # (k w, w)
-        fc = plant.evaluate(zc[:, :n], zc[:, n:])               # (k w, n)
-        J[s:s + per] = (fc.imag / h).reshape(-1, w, n).transpose(0, 2, 1)
+        zc = (Z[s:s + per, None, :] + step).reshape(-1, w)       # (k G, w)
+        fc = plant.evaluate(zc[:, :n], zc[:, n:])               # (k G, n)
+        D = fc.imag.reshape(-1, G, n).transpose(0, 2, 1)         # D[k, i, g] = h sum_{j in g} J_ij
+        out = J[s:s + per]
+        np.take(D, group, axis=2, out=out)                       # (k, n, w)
+        out *= (1.0 / h) if mask is None else mask * (1.0 / h)
     return J[:, :, :n], J[:, :, n:]
 
 

@@ -1,0 +1,69 @@
+"""Issue #2 figures: batched vs one-point complex-step Jacobians of the chain (8 masses, order 4).
+
+    python benchmarks/sampling.py [--json out.json] [--points 20000] [--repeats 5]
+
+Both rates are measured in the same run, alternating, and the medians are quoted; the ratio
+``batch_speedup`` is the median of per-repeat ratios.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import numpy as np
+
+from hsv_rom_sim.plants import SpringMassChain
+from hsv_rom_sim.sampling import complex_step_jacobians, latin_hypercube, sample
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json")
+    ap.add_argument("--points", type=int, default=20000)
+    ap.add_argument("--loop-points", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    plant = SpringMassChain(n_masses=8, order=4)
+    Z = latin_hypercube(plant.default_box(), args.points, 1)
+    X, U = Z[:, :16], Z[:, 16:]
+    batch, loop, ratio = [], [], []
+    complex_step_jacobians(plant, X[:100], U[:100])
+    for _ in range(args.repeats):
+        t = time.perf_counter()
+        complex_step_jacobians(plant, X, U)
+        b = args.points / (time.perf_counter() - t)
+        k = args.loop_points
+        t = time.perf_counter()
+        for i in range(k):
+            complex_step_jacobians(plant, X[i:i + 1], U[i:i + 1])
+        lp = k / (time.perf_counter() - t)
+        batch.append(b)
+        loop.append(lp)
+        ratio.append(b / lp)
+    t = time.perf_counter()
+    sample(plant, None, args.points, 2, "jacobians", executor={"type": "local", "workers": 0},
+           chunk_size=2500)
+    pool_s = time.perf_counter() - t
+    out = {
+        "plant": "chain n_masses=8 order=4",
+        "points": args.points,
+        "jacobian_points_per_s": statistics.median(batch),
+        "jacobian_points_per_s_loop": statistics.median(loop),
+        "batch_speedup": statistics.median(ratio),
+        "batch_speedup_min": min(ratio),
+        "pool_sample_points_per_s": args.points / pool_s,
+        "repeats": args.repeats,
+    }
+    print(f"{'figure':32s} {'value':>14s}")
+    for k, v in out.items():
+        print(f"{k:32s} {v:>14.6g}" if isinstance(v, float) else f"{k:32s} {v!s:>14s}")
+    print("target: batch_speedup >= 20 ->", "met" if out["batch_speedup"] >= 20 else "NOT met")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,51 @@
+"""Plants used by tests that run in subprocesses (importable as plants_for_tests:Class)."""
+import time
+
+import numpy as np
+
+from hsv_rom_sim.plants.chain import SpringMassChain
+
+
+class SlowChain(SpringMassChain):
+    """The chain, sleeping ``delay_s`` per evaluation call (to kill a run part-way)."""
+
+    plant_id = "slow_chain"
+
+    def __init__(self, delay_s: float = 0.2, **kw):
+        super().__init__(**kw)
+        self.delay_s = float(delay_s)
+
+    def config(self):
+        return {**super().config(), "delay_s": self.delay_s}
+
+    def f(self, X, U):
+        time.sleep(self.delay_s)
+        return super().f(X, U)
+
+
+class WrongShapeAfter(SpringMassChain):
+    """Returns a wrong-shape result once its first state exceeds ``threshold`` (a broken plant)."""
+
+    plant_id = "wrong_shape"
+
+    def __init__(self, threshold: float = 0.5, **kw):
+        super().__init__(**kw)
+        self.threshold = threshold
+
+    def f(self, X, U):
+        out = super().f(X, U)
+        if np.any(X[:, 0].real > self.threshold):
+            return out[:, :-1]
+        return out
+
+
+class NaNInCorner(SpringMassChain):
+    """Returns NaN rates where x1 > 1.4 and raises where x1 < -1.45 (bad points, not a bad plant)."""
+
+    plant_id = "nan_corner"
+
+    def f(self, X, U):
+        if np.any(X[:, 0].real < -1.45):
+            raise FloatingPointError("solver diverged")
+        out = super().f(X, U)
+        return np.where((X[:, :1].real > 1.4), np.nan, out)
