@@ -52,6 +52,7 @@ setup(
             'mcap-ros2-support>=0.5',
             'colcon-core',
             'colcon-ros',
+            'dask[distributed]',
         ],
         'bench': ['pysindy'],
         'dask': ['dask[distributed]'],
