@@ -1,0 +1,241 @@
+"""The trained-model file: one ``.npz`` with a JSON header, arrays and a sha256 checksum.
+
+Members (``allow_pickle=False``): ``header`` (UTF-8 JSON as uint8), ``coef`` (q, n_active),
+``terms`` (n_active,) indices into the complete basis, ``exponents`` (n_active, d) of those
+terms (checked against the basis on load), ``box_lo``/``box_hi`` (SI), ``output_scale`` (q,),
+``x0``/``u0``/``f0`` (reference of the 2step_exact form), optional ``trim_x0``/``trim_u0``, and
+``sha256``: the digest of the header bytes and of every array (name, dtype, shape, bytes) in
+name order.
+
+The header holds the format name and version, package version, plant id, spec and hash, the
+training-config hash and the config itself, variable names and units, polynomial inputs (and
+the dropped ones with their measured influence), form, basis, order, r, compression tolerance
+and scale, test metrics, sample counts, seed, timings and the training history.
+
+:func:`save_model` writes atomically (temporary file in the same directory, fsync, os.replace).
+:func:`load_model` validates everything and raises :class:`ModelFileError` naming the path and
+the reason: unreadable or truncated file, checksum mismatch (tampered), another format version,
+another package version (major.minor), or another plant than ``expect_plant``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..plants.base import Plant, SampleBox
+from .svd_rom import RomModel
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "ModelFileError", "save_model", "load_model",
+           "read_header", "default_model_path", "package_version", "DEFAULT_MODEL_NAME"]
+
+FORMAT = "hsv_rom_sim.svd_rom"
+FORMAT_VERSION = 1
+DEFAULT_MODEL_NAME = "ic3x_default.npz"
+_REQUIRED = ("header", "coef", "terms", "exponents", "box_lo", "box_hi", "output_scale",
+             "x0", "u0", "f0", "sha256")
+
+
+class ModelFileError(ValueError):
+    """A model file that cannot be used: the message names the path and the reason."""
+
+
+def package_version() -> str:
+    """The installed hsv_rom_sim version, or 'unknown'."""
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+        return version("hsv_rom_sim")
+    except Exception:  # noqa: BLE001 - not installed (source tree on sys.path)
+        return "unknown"
+
+
+def default_model_path() -> Path:
+    """Path of the shipped IC3X model inside the package (hsv_rom_sim/models/)."""
+    return Path(__file__).resolve().parent.parent / "models" / DEFAULT_MODEL_NAME
+
+
+def _digest(header: bytes, arrays: Mapping[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    h.update(b"header\0")
+    h.update(header)
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"\0{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return str(obj)
+    return obj
+
+
+def save_model(model: RomModel, path: str | os.PathLike) -> Path:
+    """Write ``model`` to ``path`` atomically; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "package_version": package_version(),
+        "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "plant_id": model.plant_id, "plant_spec": model.plant_spec,
+        "plant_hash": model.info.get("plant_hash"), "config_hash": model.info.get("config_hash"),
+        "state_names": list(model.state_names), "state_units": list(model.state_units),
+        "input_names": list(model.input_names), "input_units": list(model.input_units),
+        "modal_state_names": list(model.modal_state_names), "box_units": list(model.box.units),
+        "poly_inputs": list(model.poly_inputs), "form": model.form, "basis": model.basis_kind,
+        "order": model.order, "rank": model.rank, "compression_tol": model.compression_tol,
+        "n_active_terms": model.n_active_terms, "n_terms_full": model.basis.n_terms,
+        "has_trim": model.trim is not None, "metrics": model.metrics, "info": model.info,
+    }
+    hbytes = json.dumps(_jsonable(header), sort_keys=True, indent=1).encode()
+    arrays: dict[str, np.ndarray] = {
+        "header": np.frombuffer(hbytes, dtype=np.uint8),
+        "coef": model.coef, "terms": model.terms.astype(np.int64),
+        "exponents": model.basis.exponents[model.terms].astype(np.int16),
+        "box_lo": model.box.lo, "box_hi": model.box.hi, "output_scale": model.output_scale,
+        "x0": model.x0, "u0": model.u0, "f0": model.f0,
+    }
+    if model.trim is not None:
+        arrays["trim_x0"], arrays["trim_u0"] = model.trim
+    arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
+    digest = _digest(hbytes, {k: v for k, v in arrays.items() if k != "header"})
+    arrays["sha256"] = np.frombuffer(digest.encode(), dtype=np.uint8)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def _read(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    if not path.exists():
+        raise ModelFileError(f"{path}: no such model file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+        raise ModelFileError(f"{path}: not a readable model file (truncated or not an .npz): "
+                             f"{type(exc).__name__}: {exc}") from None
+    missing = [k for k in _REQUIRED if k not in arrays]
+    if missing:
+        raise ModelFileError(f"{path}: not an hsv_rom_sim model file (missing {missing})")
+    hbytes = arrays["header"].tobytes()
+    stored = arrays["sha256"].tobytes().decode("ascii", "replace")
+    actual = _digest(hbytes, {k: v for k, v in arrays.items() if k not in ("header", "sha256")})
+    if stored != actual:
+        raise ModelFileError(f"{path}: checksum mismatch (file modified or corrupted): stored "
+                             f"{stored[:16]}..., computed {actual[:16]}...")
+    try:
+        header = json.loads(hbytes.decode())
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: header is not valid JSON: {exc}") from None
+    return header, arrays
+
+
+def read_header(path: str | os.PathLike) -> dict[str, Any]:
+    """The validated JSON header of a model file (checksum checked)."""
+    return _read(Path(path))[0]
+
+
+def _major_minor(v: str) -> tuple[str, ...]:
+    return tuple(v.split("+")[0].split(".")[:2])
+
+
+def load_model(path: str | os.PathLike | None = None, *,
+               expect_plant: Plant | Mapping[str, Any] | str | None = None,
+               check_version: bool = True) -> RomModel:
+    """Load and validate a model file (default: :func:`default_model_path`).
+
+    ``expect_plant`` (a Plant, a plant spec mapping, or a plant id) refuses a model trained for
+    another plant or plant configuration. ``check_version`` refuses a model written by another
+    package major.minor version.
+    """
+    path = Path(path) if path is not None else default_model_path()
+    header, arrays = _read(path)
+    if header.get("format") != FORMAT:
+        raise ModelFileError(f"{path}: not an hsv_rom_sim SVD ROM file (format {header.get('format')!r})")
+    fv = header.get("format_version")
+    if fv != FORMAT_VERSION:
+        raise ModelFileError(f"{path}: model file format version {fv}, this hsv_rom_sim reads version "
+                             f"{FORMAT_VERSION}; retrain it with train_node")
+    pv, mine = str(header.get("package_version", "unknown")), package_version()
+    if check_version and "unknown" not in (pv, mine) and _major_minor(pv) != _major_minor(mine):
+        raise ModelFileError(f"{path}: written by hsv_rom_sim {pv}, this is {mine}; retrain it with "
+                             f"train_node (or load with check_version=False)")
+    if expect_plant is not None:
+        if isinstance(expect_plant, str):
+            want_id, want_hash = expect_plant, None
+        else:
+            spec = expect_plant.spec() if isinstance(expect_plant, Plant) else dict(expect_plant)
+            from .training import config_hash
+            want_hash = config_hash(spec)
+            want_id = expect_plant.plant_id if isinstance(expect_plant, Plant) else None
+        if want_id is not None and header.get("plant_id") != want_id:
+            raise ModelFileError(f"{path}: model is for plant {header.get('plant_id')!r}, "
+                                 f"not {want_id!r}")
+        if want_hash is not None and header.get("plant_hash") != want_hash:
+            raise ModelFileError(f"{path}: model is for another configuration of plant "
+                                 f"{header.get('plant_id')!r} (plant hash {str(header.get('plant_hash'))[:12]}, "
+                                 f"expected {want_hash[:12]}); retrain it with train_node")
+    try:
+        names = tuple(header["state_names"]) + tuple(header["input_names"])
+        box = SampleBox(names, arrays["box_lo"], arrays["box_hi"], tuple(header["box_units"]))
+        trim = (arrays["trim_x0"], arrays["trim_u0"]) if header.get("has_trim") else None
+        model = RomModel(
+            plant_id=header["plant_id"], plant_spec=header["plant_spec"],
+            state_names=header["state_names"], state_units=header["state_units"],
+            input_names=header["input_names"], input_units=header["input_units"],
+            modal_state_names=header["modal_state_names"], box=box, form=header["form"],
+            basis_kind=header["basis"], order=int(header["order"]),
+            poly_inputs=header["poly_inputs"], terms=arrays["terms"], coef=arrays["coef"],
+            rank=header.get("rank"), compression_tol=float(header["compression_tol"]),
+            output_scale=arrays["output_scale"],
+            reference=(arrays["x0"], arrays["u0"], arrays["f0"]), trim=trim,
+            metrics=header.get("metrics", {}), info=header.get("info", {}))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: inconsistent model file: {type(exc).__name__}: {exc}") from None
+    if model.terms.size and (model.terms.min() < 0 or model.terms.max() >= model.basis.n_terms):
+        raise ModelFileError(f"{path}: term indices outside the basis of {model.basis.n_terms} terms")
+    if not np.array_equal(model.basis.exponents[model.terms], arrays["exponents"]):
+        raise ModelFileError(f"{path}: term exponents do not match this package's basis ordering; "
+                             f"retrain it with train_node")
+    if not np.all(np.isfinite(model.coef)):
+        raise ModelFileError(f"{path}: coefficients are not all finite")
+    model.path = path  # type: ignore[attr-defined]
+    model.header = header  # type: ignore[attr-defined]
+    return model
+
+
+def model_to_bytes(model: RomModel) -> bytes:
+    """The file content :func:`save_model` would write (for tests and checksums)."""
+    with tempfile.TemporaryDirectory() as d:
+        p = save_model(model, Path(d) / "m.npz")
+        return p.read_bytes()
+

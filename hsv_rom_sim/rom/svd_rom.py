@@ -1,0 +1,428 @@
+"""SVD and correlation (paper eqs. 9-13), truncation, compression, and the evaluable model.
+
+Sample matrices S (q, s), one column per sample point:
+
+* ``1step``: q = n state rates (eq. 13); prediction xdot = C d(x, u).
+* ``2step_literal``: q = n (n + m), the entries of A and B (eq. 5, A row-major then B
+  row-major) from point Jacobians; prediction xdot = A(x, u) x + B(x, u) u (eq. 1). For a
+  nonlinear plant this is not f: for f = -k x^3, J x = -3 k x^3.
+* ``2step_exact``: the same layout holding Abar, Bbar, the Jacobians averaged along the segment
+  from a reference (x0, u0) to (x, u); prediction xdot = f(x0, u0) + Abar (x - x0) +
+  Bbar (u - u0), which equals f exactly when Abar, Bbar are exact.
+
+Fit (eqs. 9-12): the rows of S are divided by per-output scales (``output_scale``; 1 for the
+paper's raw form), S = U Sigma V^T, R = (d d^T)^-1 d V_r for the r retained bases, and the model
+coefficient matrix is C = U_r Sigma_r R_r^T (q, T) (scales multiplied back). ``d d^T`` and
+``d S^T`` are accumulated in chunks (:class:`Gram`); R is solved by Cholesky with a small ridge on
+the [-1, 1]-scaled basis, or by a streaming QR. Since least squares is linear in its right-hand
+side and d V_r = (d S^T) U_r Sigma_r^-1, one solve gives every order (leading blocks) and every r.
+Without truncation C is the direct least-squares fit of S on d.
+
+Compression (section III.E): drop the columns of C whose largest |C_ij| / scale_i is below a
+tolerance; the model keeps the active terms only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Literal, Sequence
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..plants.base import SampleBox
+from .basis import PolynomialBasis, TermEvaluator
+
+__all__ = ["FORMS", "sample_matrix", "fit_dense", "Gram", "SvdSolution", "solve_svd_rom",
+           "compress", "RomModel", "predict_rates"]
+
+FORMS = ("1step", "2step_literal", "2step_exact")
+Form = Literal["1step", "2step_literal", "2step_exact"]
+
+
+def _check_form(form: str) -> str:
+    if form not in FORMS:
+        raise ValueError(f"form: must be one of {FORMS}, got {form!r}")
+    return form
+
+
+def n_outputs(form: str, n: int, m: int) -> int:
+    """Rows q of the sample matrix of ``form`` for n states and m inputs."""
+    return n if _check_form(form) == "1step" else n * (n + m)
+
+
+def sample_matrix(form: str, Xdot: np.ndarray | None = None, A: np.ndarray | None = None,
+                  B: np.ndarray | None = None) -> np.ndarray:
+    """Sample matrix S (q, s): state rates (eq. 13) or the entries of A and B (eq. 5).
+
+    ``Xdot`` (s, n) for ``1step``; ``A`` (s, n, n), ``B`` (s, n, m) otherwise.
+    """
+    if _check_form(form) == "1step":
+        if Xdot is None:
+            raise ValueError("sample_matrix: 1step needs Xdot (s, n)")
+        return np.ascontiguousarray(np.asarray(Xdot, dtype=float).T)
+    if A is None or B is None:
+        raise ValueError(f"sample_matrix: {form} needs A (s, n, n) and B (s, n, m)")
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    s = A.shape[0]
+    return np.ascontiguousarray(np.concatenate([A.reshape(s, -1), B.reshape(s, -1)], axis=1).T)
+
+
+def fit_dense(S: np.ndarray, d: np.ndarray, r: int | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's eqs. 9-12 literally, on dense arrays (small problems and tests).
+
+    S (q, s) samples, d (T, s) sample point matrix; returns U (q, k), sigma (k,), R (T, r),
+    C = U_r Sigma_r R^T (q, T), with R = (d d^T)^-1 d V_r by ``lstsq``.
+    """
+    U, sig, Vt = np.linalg.svd(np.asarray(S, dtype=float), full_matrices=False)
+    k = int(np.count_nonzero(sig > sig[0] * max(S.shape) * np.finfo(float).eps)) if sig.size else 0
+    r = k if r is None else min(int(r), k)
+    R = np.linalg.lstsq(np.asarray(d, dtype=float).T, Vt[:r].T, rcond=None)[0]      # d^T R = V
+    C = (U[:, :r] * sig[:r]) @ R.T
+    return U, sig, R, C
+
+
+class Gram:
+    """Chunked accumulation of G = d d^T (T, T) and H = d Y (T, q) over sample points.
+
+    ``Y`` (s, q) are the sample-matrix columns as rows (S^T). ``solver="cholesky"`` keeps G and H
+    (additive); ``solver="qr"`` keeps the triangular factor of the streamed QR of [d^T | Y]
+    (Householder, stable, slower). Adding samples later only processes the new ones.
+    """
+
+    def __init__(self, basis: PolynomialBasis, n_outputs: int,
+                 solver: Literal["cholesky", "qr"] = "cholesky", chunk_size: int = 4096) -> None:
+        if solver not in ("cholesky", "qr"):
+            raise ValueError(f"solver: must be 'cholesky' or 'qr', got {solver!r}")
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size: must be >= 1, got {chunk_size}")
+        self.basis = basis
+        self.solver = solver
+        self.chunk_size = int(chunk_size)
+        T = basis.n_terms
+        self.q = int(n_outputs)
+        self.n_samples = 0
+        if solver == "cholesky":
+            self.G = np.zeros((T, T))
+            self.H = np.zeros((T, self.q))
+        else:
+            self.Rqr = np.zeros((0, T + self.q))
+
+    def add(self, Z: np.ndarray, Y: np.ndarray) -> None:
+        """Add sample points Z (s, d) in [-1, 1] coordinates with outputs Y (s, q)."""
+        Z = np.asarray(Z, dtype=float)
+        Y = np.asarray(Y, dtype=float)
+        if Y.ndim != 2 or Y.shape != (Z.shape[0], self.q):
+            raise ValueError(f"Gram.add: Y must have shape ({Z.shape[0]}, {self.q}), got {Y.shape}")
+        for s in range(0, Z.shape[0], self.chunk_size):
+            F = self.basis.features_T(Z[s:s + self.chunk_size])      # (T, k)
+            Yc = Y[s:s + self.chunk_size]
+            if self.solver == "cholesky":
+                self.G += F @ F.T
+                self.H += F @ Yc
+            else:
+                M = np.vstack([self.Rqr, np.hstack([F.T, Yc])])
+                self.Rqr = sla.qr(M, mode="r", overwrite_a=True, check_finite=False)[0][
+                    :min(M.shape)]
+            self.n_samples += F.shape[1]
+
+    def solve(self, n_terms: int, ridge: float = 1e-12) -> tuple[np.ndarray, dict[str, Any]]:
+        """Least-squares W (n_terms, q) of d[:n_terms]^T W = Y (leading terms of the basis).
+
+        Cholesky: (G + lambda I) W = H with lambda = ridge * trace(G) / T of the whole basis (so
+        every order sees the same lambda); falls back to an eigen-decomposition pseudo-inverse
+        when G is not positive definite. Returns W and info (solver, ridge, condition estimate).
+        """
+        T = int(n_terms)
+        if self.n_samples == 0:
+            raise ValueError("Gram.solve: no samples added")
+        info: dict[str, Any] = {"solver": self.solver, "n_samples": self.n_samples}
+        if self.solver == "cholesky":
+            G = self.G[:T, :T]
+            lam = float(ridge) * float(np.trace(self.G)) / self.G.shape[0]
+            info["ridge_lambda"] = lam
+            Greg = G + lam * np.eye(T)
+            try:
+                cf = sla.cho_factor(Greg, lower=True, check_finite=False)
+                W = sla.cho_solve(cf, self.H[:T], check_finite=False)
+                dg = np.diag(cf[0])
+                info["cond_estimate"] = float((dg.max() / dg.min()) ** 2)
+            except np.linalg.LinAlgError:
+                w, Q = np.linalg.eigh(Greg)
+                keep = w > w.max() * T * np.finfo(float).eps
+                W = (Q[:, keep] / w[keep]) @ (Q[:, keep].T @ self.H[:T])
+                info["fallback"] = "eigh"
+                info["rank"] = int(keep.sum())
+                info["cond_estimate"] = float(w.max() / max(w[keep].min(), 1e-300))
+            return W, info
+        R = self.Rqr
+        if R.shape[0] < T:
+            raise ValueError(f"Gram.solve: {self.n_samples} samples for {T} terms (QR needs s >= T)")
+        R11 = R[:T, :T]
+        R12 = R[:T, self.basis.n_terms:]
+        dg = np.abs(np.diag(R11))
+        info["cond_estimate"] = float(dg.max() / max(dg.min(), 1e-300))
+        if dg.min() > dg.max() * T * np.finfo(float).eps:
+            W = sla.solve_triangular(R11, R12, check_finite=False)
+        else:
+            W = np.linalg.lstsq(R11, R12, rcond=None)[0]
+            info["fallback"] = "lstsq"
+        return W, info
+
+
+@dataclass
+class SvdSolution:
+    """SVD of the (scaled) sample matrix and the per-order least-squares fits."""
+
+    U: np.ndarray                 # (q, k) left singular vectors of diag(1/scale) S
+    sigma: np.ndarray             # (k,) singular values, descending
+    scale: np.ndarray             # (q,) output scales
+    rank: int                     # numerical rank of S
+    fits: dict[int, np.ndarray] = field(default_factory=dict)   # n_terms -> W (T', q) scaled
+    info: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+    def coefficients(self, n_terms: int, r: int | None = None) -> np.ndarray:
+        """C = diag(scale) U_r Sigma_r R_r^T (q, n_terms), R_r = (d d^T)^-1 d V_r (eqs. 10-12).
+
+        ``r`` None (or above the rank) keeps every basis with a nonzero singular value.
+        """
+        W = self.fits[int(n_terms)]
+        r = self.rank if r is None else max(1, min(int(r), self.rank))
+        Ur, sr = self.U[:, :r], self.sigma[:r]
+        R = (W @ Ur) / sr                    # d V_r = (d S^T) U_r / sigma_r, solved: (T', r)
+        return self.scale[:, None] * ((Ur * sr) @ R.T)
+
+
+def solve_svd_rom(S: np.ndarray, gram: Gram, orders: Iterable[int], *,
+                  output_scale: np.ndarray | None = None, ridge: float = 1e-12,
+                  columns: slice | None = None) -> SvdSolution:
+    """SVD of S (q, s) (eq. 9) and least squares for each order's leading block (eqs. 10-11).
+
+    ``gram`` holds d d^T and d S^T of the same samples (``columns`` selects this S's outputs from
+    a Gram shared by several sample matrices). ``output_scale`` (q,) divides the rows of S first.
+    """
+    S = np.asarray(S, dtype=float)
+    q = S.shape[0]
+    scale = np.ones(q) if output_scale is None else np.asarray(output_scale, dtype=float)
+    if scale.shape != (q,) or not np.all(scale > 0):
+        raise ValueError(f"output_scale: need {q} positive values, got shape {scale.shape}")
+    U, sig, _ = np.linalg.svd(S / scale[:, None], full_matrices=False)
+    rank = int(np.count_nonzero(sig > sig[0] * max(S.shape) * np.finfo(float).eps)) \
+        if sig.size and sig[0] > 0 else 0
+    sol = SvdSolution(U=U, sigma=sig, scale=scale, rank=max(rank, 1))
+    cols = columns if columns is not None else slice(0, q)
+    for p in sorted(set(int(o) for o in orders)):
+        T = gram.basis.n_terms_of_order(p)
+        W, info = gram.solve(T, ridge)
+        sol.fits[T] = W[:, cols] / scale
+        sol.info[T] = info
+    return sol
+
+
+def compress(C: np.ndarray, tol: float, scale: np.ndarray | None = None) -> np.ndarray:
+    """Boolean mask (T,) of the columns of C kept: max_i |C_ij| / scale_i >= tol.
+
+    ``tol`` 0 keeps every column; ``scale`` (q,) defaults to 1 (the paper's absolute form).
+    """
+    if not (np.isfinite(tol) and tol >= 0):
+        raise ValueError(f"compression_tol: must be a number >= 0, got {tol!r}")
+    C = np.asarray(C, dtype=float)
+    sc = np.ones(C.shape[0]) if scale is None else np.asarray(scale, dtype=float)
+    if tol == 0:
+        return np.ones(C.shape[1], dtype=bool)
+    return np.max(np.abs(C) / sc[:, None], axis=0) >= tol
+
+
+def predict_rates(form: str, M: np.ndarray, X: np.ndarray, U: np.ndarray,
+                  x0: np.ndarray | None = None, u0: np.ndarray | None = None,
+                  f0: np.ndarray | None = None) -> np.ndarray:
+    """State rates (N, n) from predicted sample-matrix columns M (q, N) of ``form``."""
+    X = np.asarray(X, dtype=float)
+    U = np.asarray(U, dtype=float)
+    N, n = X.shape
+    m = U.shape[1]
+    if _check_form(form) == "1step":
+        return M.T.copy()
+    A = M[:n * n].reshape(n, n, N)
+    B = M[n * n:].reshape(n, m, N)
+    if form == "2step_literal":
+        return np.einsum("ijk,kj->ki", A, X) + np.einsum("ijk,kj->ki", B, U)
+    return (f0[None, :] + np.einsum("ijk,kj->ki", A, X - x0) + np.einsum("ijk,kj->ki", B, U - u0))
+
+
+class RomModel:
+    """A trained SVD ROM: names, units, training box, coefficients and fast evaluation.
+
+    Built by the training loop or :func:`hsv_rom_sim.rom.model_file.load_model`. ``coef``
+    (q, n_active) multiplies the active terms ``terms`` (indices into the complete basis of
+    ``order`` in the polynomial inputs); rows follow the paper's sample-matrix layout.
+    """
+
+    def __init__(self, *, plant_id: str, plant_spec: dict[str, Any], state_names: Sequence[str],
+                 state_units: Sequence[str], input_names: Sequence[str],
+                 input_units: Sequence[str], modal_state_names: Sequence[str], box: SampleBox,
+                 form: str, basis_kind: str, order: int, poly_inputs: Sequence[str],
+                 terms: np.ndarray, coef: np.ndarray, rank: int | None = None,
+                 compression_tol: float = 0.0, output_scale: np.ndarray | None = None,
+                 reference: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                 trim: tuple[np.ndarray, np.ndarray] | None = None,
+                 metrics: dict[str, Any] | None = None, info: dict[str, Any] | None = None,
+                 evaluator_mode: str = "auto") -> None:
+        self.plant_id = str(plant_id)
+        self.plant_spec = dict(plant_spec)
+        self.state_names = tuple(state_names)
+        self.state_units = tuple(state_units)
+        self.input_names = tuple(input_names)
+        self.input_units = tuple(input_units)
+        self.modal_state_names = tuple(modal_state_names)
+        self.box = box
+        self.form = _check_form(form)
+        self.basis_kind = str(basis_kind)
+        self.order = int(order)
+        self.poly_inputs = tuple(poly_inputs)
+        self.rank = None if rank is None else int(rank)
+        self.compression_tol = float(compression_tol)
+        self.metrics = dict(metrics or {})
+        self.info = dict(info or {})
+        n, m = len(self.state_names), len(self.input_names)
+        self.n_states, self.n_inputs = n, m
+        if box.names != self.state_names + self.input_names:
+            raise ValueError("model: box must be over state_names + input_names in that order")
+        self.basis = PolynomialBasis(len(self.poly_inputs), self.order, self.basis_kind)
+        self.terms = np.asarray(terms, dtype=np.int64)
+        self.coef = np.ascontiguousarray(np.asarray(coef, dtype=float))
+        q = n_outputs(self.form, n, m)
+        if self.coef.shape != (q, self.terms.size):
+            raise ValueError(f"model: coef must have shape ({q}, {self.terms.size}) for form "
+                             f"{self.form}, got {self.coef.shape}")
+        self.output_scale = np.ones(q) if output_scale is None else np.asarray(output_scale, float)
+        if reference is not None:
+            self.x0, self.u0, self.f0 = (np.asarray(a, dtype=float).copy() for a in reference)
+        else:
+            self.x0, self.u0, self.f0 = np.zeros(n), np.zeros(m), np.zeros(n)
+        self.trim = None if trim is None else tuple(np.asarray(a, dtype=float).copy() for a in trim)
+        # --- evaluation tables ------------------------------------------------------------
+        names = self.state_names + self.input_names
+        self.poly_index = np.array([names.index(v) for v in self.poly_inputs], dtype=np.intp)
+        pbox = box.subset(self.poly_inputs)
+        self.poly_box = pbox
+        self._center = pbox.center.copy()
+        self._inv_hw = 1.0 / pbox.half_width
+        if evaluator_mode == "auto":
+            evaluator_mode = "factors" if self.terms.size < 0.6 * self.basis.n_terms else "recurrence"
+        self.evaluator: TermEvaluator = self.basis.evaluator(self.terms, evaluator_mode)
+        Ce = np.zeros((q, self.evaluator.n_features))
+        Ce[:, self.evaluator.positions] = self.coef
+        if self.form != "1step":
+            # rows reordered so that M reshapes to [A_i, B_i] per state row i: (n, n + m)
+            perm = np.concatenate([np.r_[i * n:(i + 1) * n, n * n + i * m:n * n + (i + 1) * m]
+                                   for i in range(n)])
+            Ce = Ce[perm]
+        self._Ce = np.ascontiguousarray(Ce)
+        self._w = np.empty(n + m)
+        self._wx, self._wu = self._w[:n], self._w[n:]
+        self._z = np.empty(self.poly_index.size)
+        self._M = np.empty(q)
+        self._AB = self._M.reshape(n, n + m) if self.form != "1step" else None
+        self._w0 = np.concatenate([self.x0, self.u0]) if self.form == "2step_exact" \
+            else np.zeros(n + m)
+        self._dw = np.empty(n + m)
+        self._batch_chunk = 2048
+
+    # --- shapes and names -------------------------------------------------------------------
+    @property
+    def n_active_terms(self) -> int:
+        return int(self.terms.size)
+
+    @property
+    def coef_entries(self) -> int:
+        return int(self.coef.size)
+
+    def in_box(self, X: np.ndarray, U: np.ndarray, rtol: float = 0.0) -> np.ndarray:
+        """Boolean (N,) mask of points inside the training box (outside, the model extrapolates)."""
+        W = np.concatenate([np.atleast_2d(X), np.atleast_2d(U)], axis=1)
+        return self.box.contains(W, rtol)
+
+    # --- evaluation ---------------------------------------------------------------------------
+    def rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """State rates (n,) at one state x (n,) and input u (m,): the single-point fast path.
+
+        Precomputed index tables and buffers; the returned array is the only allocation.
+        """
+        w = self._w
+        self._wx[...] = x
+        self._wu[...] = u
+        z = self._z
+        np.take(w, self.poly_index, out=z)
+        z -= self._center
+        z *= self._inv_hw
+        feat = self.evaluator.point(z)
+        out = np.empty(self.n_states)
+        if self.form == "1step":
+            np.dot(self._Ce, feat, out=out)
+            return out
+        np.dot(self._Ce, feat, out=self._M)
+        np.subtract(w, self._w0, out=self._dw)
+        np.dot(self._AB, self._dw, out=out)
+        out += self.f0
+        return out
+
+    def rates(self, X: np.ndarray, U: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """State rates (N, n) for states X (N, n) and inputs U (N, m): the batched path.
+
+        Evaluated in chunks of 2,048 points with buffers reused per chunk size, so it also
+        serves N vehicles at once (Monte Carlo).
+        """
+        X = np.asarray(X, dtype=float)
+        U = np.asarray(U, dtype=float)
+        if X.ndim == 1:
+            X = X[None]
+        if U.ndim == 1:
+            U = U[None]
+        n, m = self.n_states, self.n_inputs
+        if X.ndim != 2 or X.shape[1] != n or U.shape != (X.shape[0], m):
+            raise ValueError(f"model: X must be (N, {n}) and U (N, {m}), got {X.shape} and {U.shape}")
+        N = X.shape[0]
+        res = np.empty((N, n)) if out is None else out
+        W = np.concatenate([X, U], axis=1)
+        for s in range(0, N, self._batch_chunk):
+            Wc = W[s:s + self._batch_chunk]
+            ZT = ((Wc[:, self.poly_index] - self._center) * self._inv_hw).T
+            F = self.evaluator.batch_T(np.ascontiguousarray(ZT))
+            M = self._Ce @ F                                       # (q', k)
+            if self.form == "1step":
+                res[s:s + Wc.shape[0]] = M.T
+            else:
+                k = Wc.shape[0]
+                AB = M.reshape(n, n + m, k)
+                dW = Wc - self._w0
+                res[s:s + k] = np.einsum("ijk,kj->ki", AB, dW) + self.f0
+        return res
+
+    def state_matrices(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted A (N, n, n) and B (N, n, m) of a 2-step model (eq. 12)."""
+        if self.form == "1step":
+            raise ValueError("model: a 1step model predicts rates, not state matrices")
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        U = np.atleast_2d(np.asarray(U, dtype=float))
+        W = np.concatenate([X, U], axis=1)
+        ZT = ((W[:, self.poly_index] - self._center) * self._inv_hw).T
+        F = self.evaluator.batch_T(np.ascontiguousarray(ZT))
+        n, m = self.n_states, self.n_inputs
+        AB = (self._Ce @ F).reshape(n, n + m, -1).transpose(2, 0, 1)
+        return AB[:, :, :n].copy(), AB[:, :, n:].copy()
+
+    def term_names(self) -> list[str]:
+        """Names of the active terms, e.g. ``L2(w)*L1(q)``."""
+        names = self.basis.term_names(self.poly_inputs)
+        return [names[t] for t in self.terms]
+
+    def summary(self) -> str:
+        tm = self.metrics.get("test", {})
+        return (f"{self.plant_id} {self.form} order {self.order} {self.basis_kind} in "
+                f"{len(self.poly_inputs)} inputs, r={self.rank}, {self.n_active_terms}/"
+                f"{self.basis.n_terms} terms, test NRMSE max {tm.get('nrmse_max', float('nan')):.3g}")
+
+    def __repr__(self) -> str:
+        return f"RomModel({self.summary()})"
