@@ -1,0 +1,154 @@
+"""Adapters that give a plant and a ROM the same simulation interface.
+
+A :class:`Dynamics` has named states and inputs (SI units), the modal states, a training or
+default box over ``state_names + input_names``, a trim ``(x0, u0)`` and two rate functions:
+``rates(X (N, n), U (N, m)) -> (N, n)`` batched and ``rate(x (n,), u (m,)) -> (n,)`` for one
+point (the fixed-step stepper's fast path). Integrators and the sim node see only this.
+
+``load_dynamics(spec)`` rebuilds one from a JSON-able mapping, which is how the stepping process
+(which must not import ROS) gets the same dynamics as the node:
+
+    {"kind": "rom", "model_path": "..."}                         the SVD ROM
+    {"kind": "reference", "model_path": "..." | None, "plant": spec | None}
+        the full plant in the loop; box and trim from the model when one is given so that
+        ROM and reference runs share them, the plant from ``plant`` or the model's plant_spec.
+    {"kind": "plant", "plant": spec}                              any Plant, its own box and trim
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+from ..plants.base import Plant, SampleBox, load_plant
+
+__all__ = ["Dynamics", "PlantDynamics", "RomDynamics", "load_dynamics", "DYNAMICS_KINDS"]
+
+DYNAMICS_KINDS = ("rom", "reference", "plant")
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    state_units: tuple[str, ...]
+    input_units: tuple[str, ...]
+    modal_state_names: tuple[str, ...]
+    box: SampleBox
+    trim: tuple[np.ndarray, np.ndarray]
+
+    def rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray: ...
+
+    def rates(self, X: np.ndarray, U: np.ndarray) -> np.ndarray: ...
+
+
+def _plant_trim(plant: Plant) -> tuple[np.ndarray, np.ndarray] | None:
+    """The plant's trim (x0, u0) if it offers one (method ``trim()`` or attribute ``trim``)."""
+    t = getattr(plant, "trim", None)
+    if t is None:
+        return None
+    if callable(t):
+        t = t()
+    if hasattr(t, "x0") and hasattr(t, "u0"):
+        t = (t.x0, t.u0)
+    x0, u0 = t
+    return np.asarray(x0, dtype=float).copy(), np.asarray(u0, dtype=float).copy()
+
+
+@dataclass
+class PlantDynamics:
+    """A :class:`Plant` as dynamics: ``rate`` is ``f`` on a batch of one.
+
+    trim: (x0, u0); default the plant's trim if it has one, else zeros.
+    box: default the plant's ``default_box()``.
+    """
+
+    plant: Plant
+    trim: tuple[np.ndarray, np.ndarray] | None = None
+    box: SampleBox | None = None
+    state_names: tuple[str, ...] = field(init=False)
+    input_names: tuple[str, ...] = field(init=False)
+    state_units: tuple[str, ...] = field(init=False)
+    input_units: tuple[str, ...] = field(init=False)
+    modal_state_names: tuple[str, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        p = self.plant
+        self.state_names = p.state_names
+        self.input_names = p.input_names
+        self.state_units = tuple(v.unit for v in p.states)
+        self.input_units = tuple(v.unit for v in p.inputs)
+        self.modal_state_names = p.modal_state_names
+        if self.box is None:
+            self.box = p.default_box()
+        if self.trim is None:
+            self.trim = _plant_trim(p) or (np.zeros(p.n_states), np.zeros(p.n_inputs))
+        x0, u0 = (np.asarray(a, dtype=float).reshape(-1) for a in self.trim)
+        if x0.shape != (p.n_states,) or u0.shape != (p.n_inputs,):
+            raise ValueError(f"trim: expected x0 ({p.n_states},) and u0 ({p.n_inputs},), "
+                             f"got {x0.shape} and {u0.shape}")
+        self.trim = (x0, u0)
+
+    def rates(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        return self.plant.f(np.atleast_2d(X), np.atleast_2d(U))
+
+    def rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return self.plant.f(x[None, :], u[None, :])[0]
+
+
+class RomDynamics:
+    """A trained model (``rom.model_file.RomModel``) as dynamics; delegates to the model."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.state_names = tuple(model.state_names)
+        self.input_names = tuple(model.input_names)
+        self.state_units = tuple(getattr(model, "state_units", ("",) * len(self.state_names)))
+        self.input_units = tuple(getattr(model, "input_units", ("",) * len(self.input_names)))
+        self.modal_state_names = tuple(getattr(model, "modal_state_names", ()))
+        self.box = model.box
+        trim = getattr(model, "trim", None)
+        if trim is None:
+            x0 = np.zeros(len(self.state_names))
+            u0 = np.zeros(len(self.input_names))
+        else:
+            x0, u0 = (np.asarray(a, dtype=float).reshape(-1).copy() for a in trim)
+        self.trim = (x0, u0)
+        self.rate: Callable[[np.ndarray, np.ndarray], np.ndarray] = model.rate
+        self.rates: Callable[[np.ndarray, np.ndarray], np.ndarray] = model.rates
+
+
+def _load_model(path: str | None) -> Any:
+    from ..rom import model_file   # imported lazily: the sim core works without a ROM
+    if not path:
+        path = model_file.default_model_path()
+    return model_file.load_model(path)
+
+
+def load_dynamics(spec: Mapping[str, Any]) -> PlantDynamics | RomDynamics:
+    """Build dynamics from a JSON-able spec (see the module docstring)."""
+    kind = spec.get("kind", "rom")
+    if kind not in DYNAMICS_KINDS:
+        raise ValueError(f"plant: must be one of {list(DYNAMICS_KINDS)}, got {kind!r}")
+    if kind == "rom":
+        return RomDynamics(_load_model(spec.get("model_path")))
+    if kind == "plant":
+        if not spec.get("plant"):
+            raise ValueError("dynamics spec: kind 'plant' needs a 'plant' spec")
+        return PlantDynamics(load_plant(spec["plant"]))
+    # reference: the full plant, sharing the model's box and trim when a model is at hand
+    model = None
+    if spec.get("model_path") is not None or not spec.get("plant"):
+        model = _load_model(spec.get("model_path"))
+    plant_spec = spec.get("plant") or getattr(model, "plant_spec", None) or "ic3x"
+    plant = load_plant(plant_spec)
+    if model is None:
+        return PlantDynamics(plant)
+    if tuple(model.state_names) != plant.state_names or tuple(model.input_names) != plant.input_names:
+        raise ValueError(f"plant=reference: plant {plant.plant_id!r} states/inputs "
+                         f"{plant.state_names + plant.input_names} differ from the model's "
+                         f"{tuple(model.state_names) + tuple(model.input_names)}")
+    rom = RomDynamics(model)
+    return PlantDynamics(plant, trim=rom.trim if getattr(model, "trim", None) is not None else None,
+                         box=model.box)

@@ -1,0 +1,112 @@
+"""Training-envelope check: is the simulated state (and fin position) inside the model's box?
+
+A ROM trained on a box extrapolates outside it and often diverges (Klock & Cesnik 2017, section
+IV, Figure 5). The envelope compares every box variable that is a state or an input of the model
+with the box bounds (widened by ``rtol`` of each width) and reports, per variable, -1 (below),
+0 (inside) or +1 (above). Policies, applied by the fixed-step simulator:
+
+- ``warn``: keep stepping and report the variables outside;
+- ``hold``: discard the step that would leave the box and pause at the last state inside it;
+- ``stop``: keep the step that left the box and end the run.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from ..plants.base import SampleBox
+
+__all__ = ["Envelope", "POLICIES", "describe_status"]
+
+POLICIES = ("warn", "hold", "stop")
+
+
+@dataclass(frozen=True)
+class _Index:
+    state_cols: np.ndarray   # positions in the state vector of the checked state variables
+    state_rows: np.ndarray   # positions of those in ``names``
+    input_cols: np.ndarray
+    input_rows: np.ndarray
+
+
+class Envelope:
+    """Box check over named states and inputs.
+
+    ``names`` (d,) are the checked variables (box order, minus ``ignore`` and any box variable
+    the model does not have); ``lo``, ``hi`` (d,) their widened bounds in SI units.
+    """
+
+    def __init__(self, box: SampleBox, state_names: Sequence[str], input_names: Sequence[str],
+                 policy: str = "warn", ignore: Iterable[str] = (), rtol: float = 0.0) -> None:
+        if policy not in POLICIES:
+            raise ValueError(f"envelope_policy: must be one of {list(POLICIES)}, got {policy!r}")
+        rtol = float(rtol)
+        if not (np.isfinite(rtol) and rtol >= 0):
+            raise ValueError(f"envelope_tolerance: must be a number >= 0 (fraction of each box width), "
+                             f"got {rtol!r}")
+        ignore = tuple(ignore)
+        unknown = [n for n in ignore if n not in box.names]
+        if unknown:
+            raise ValueError(f"envelope_ignore: {unknown} are not box variables "
+                             f"(box has {list(box.names)})")
+        self.policy = policy
+        self.rtol = rtol
+        s_idx = {n: i for i, n in enumerate(state_names)}
+        u_idx = {n: i for i, n in enumerate(input_names)}
+        names = [n for n in box.names if n not in ignore and (n in s_idx or n in u_idx)]
+        self.unchecked = tuple(n for n in box.names if n not in ignore and n not in s_idx and n not in u_idx)
+        self.names: tuple[str, ...] = tuple(names)
+        sub = box.subset(names) if names else None
+        width = (sub.hi - sub.lo) if sub is not None else np.zeros(0)
+        self.lo = (sub.lo - rtol * width) if sub is not None else np.zeros(0)
+        self.hi = (sub.hi + rtol * width) if sub is not None else np.zeros(0)
+        self.units = sub.units if sub is not None else ()
+        rows_s = [i for i, n in enumerate(names) if n in s_idx]
+        rows_u = [i for i, n in enumerate(names) if n not in s_idx]
+        self._ix = _Index(np.array([s_idx[names[i]] for i in rows_s], dtype=np.intp),
+                          np.array(rows_s, dtype=np.intp),
+                          np.array([u_idx[names[i]] for i in rows_u], dtype=np.intp),
+                          np.array(rows_u, dtype=np.intp))
+        self._values = np.zeros(len(names))
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def values(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Checked variables (..., d) gathered from states (..., n) and inputs (..., m)."""
+        x = np.asarray(x)
+        u = np.asarray(u)
+        out = np.empty(np.broadcast_shapes(x.shape[:-1], u.shape[:-1]) + (self.dim,))
+        out[..., self._ix.state_rows] = x[..., self._ix.state_cols]
+        out[..., self._ix.input_rows] = u[..., self._ix.input_cols]
+        return out
+
+    def status(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """int8 (..., d): -1 below lo, 0 inside, +1 above hi (NaN counts as above)."""
+        v = self.values(x, u)
+        return (~(v <= self.hi)).astype(np.int8) - (v < self.lo).astype(np.int8)
+
+    def inside(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | bool:
+        """True where every checked variable is inside (NaN is outside); shape (...)."""
+        v = self.values(x, u)
+        res = np.all((v >= self.lo) & (v <= self.hi), axis=-1)
+        return bool(res) if res.ndim == 0 else res
+
+
+def describe_status(env: Envelope, status: np.ndarray, values: np.ndarray | None = None) -> dict[str, str]:
+    """Per-variable text for diagnostics: 'ok' or 'above max 0.5 rad (0.61)'."""
+    out: dict[str, str] = {}
+    for i, name in enumerate(env.names):
+        s = int(status[i])
+        unit = env.units[i] if i < len(env.units) else ""
+        if s == 0:
+            out[name] = "ok"
+        else:
+            bound = env.hi[i] if s > 0 else env.lo[i]
+            word = "above max" if s > 0 else "below min"
+            val = f" (value {values[i]:.6g})" if values is not None else ""
+            out[name] = f"{word} {bound:.6g} {unit}{val}".replace("  ", " ")
+    return out

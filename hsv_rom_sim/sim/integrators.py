@@ -1,0 +1,325 @@
+"""Time integration: fixed-step RK4 (single and batched) and adaptive RK45 (scipy solve_ivp).
+
+Fixed-step convention (the sim node's stepper and the offline runs use the same code, so a
+lockstep run reproduces an offline run bit for bit): at step k, t_k = k dt,
+
+    cmd_k      = schedule(t_k)                     (or the k-th row of a command sequence)
+    fins_k+1   = actuator.step(fins_k, cmd_k, dt)  (limits and lag, :mod:`.actuator`)
+    x_k+1      = RK4(f, x_k, fins_k+1, dt)         (fins held over the step)
+
+t_k is computed as k * dt, never accumulated, so long runs do not drift. RK4 is the classical
+4-stage scheme: k1 = f(x, u), k2 = f(x + dt/2 k1, u), k3 = f(x + dt/2 k2, u), k4 = f(x + dt k3, u),
+x+ = x + dt/6 (k1 + 2 k2 + 2 k3 + k4).
+
+The adaptive path integrates x' = f(x, u(t)) with continuous u (no hold) through
+``scipy.integrate.solve_ivp``, restarting at the schedule's discontinuities; with a lagged
+actuator (tau > 0) the fins are extra ODE states.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .actuator import IDEAL_ACTUATOR, FinActuator
+from .envelope import Envelope
+
+__all__ = ["rk4_step", "rk4_step_batch", "StepStatus", "FixedStepSim", "Trajectory",
+           "simulate_rk4", "simulate_rk4_batch", "integrate_rk45"]
+
+RateFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def rk4_step(rate: RateFn, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """One classical RK4 step of x' = rate(x, u) with u held; x (n,), u (m,)."""
+    h2 = 0.5 * dt
+    k1 = rate(x, u)
+    k2 = rate(x + h2 * k1, u)
+    k3 = rate(x + h2 * k2, u)
+    k4 = rate(x + dt * k3, u)
+    return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+def rk4_step_batch(rates: RateFn, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
+    """One RK4 step for a batch: X (N, n), U (N, m), ``rates`` batched (N, n) -> (N, n)."""
+    h2 = 0.5 * dt
+    k1 = rates(X, U)
+    k2 = rates(X + h2 * k1, U)
+    k3 = rates(X + h2 * k2, U)
+    k4 = rates(X + dt * k3, U)
+    return X + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+
+class StepStatus(IntEnum):
+    """Outcome of one fixed step."""
+
+    OK = 0          # accepted, inside the envelope (or no envelope)
+    OUTSIDE = 1     # accepted, outside the envelope (policy warn)
+    HELD = 2        # rejected, it would leave the envelope (policy hold); state unchanged
+    STOPPED = 3     # accepted, left the envelope (policy stop); the run ends
+    DIVERGED = 4    # rejected, non-finite state; state unchanged
+
+
+def _rate_of(dyn: Any, batched: bool) -> RateFn:
+    if callable(dyn) and not hasattr(dyn, "rate"):
+        return dyn
+    return dyn.rates if batched else dyn.rate
+
+
+class FixedStepSim:
+    """Fixed-step simulator of one trajectory: actuator, then RK4 with the fins held.
+
+    rate: ``rate(x (n,), u (m,)) -> (n,)`` or an object with ``.rate``.
+    x0 (n,), fins0 (m,): initial state and fin positions [SI].
+    envelope: optional :class:`Envelope`; its policy decides what a step that leaves it does.
+    Attributes after each step: ``k``, ``t`` (= k dt), ``x``, ``fins``, ``fin_rate`` ((fins_k+1 -
+    fins_k) / dt), ``env_status`` (int8 per envelope variable), ``status``.
+    """
+
+    def __init__(self, rate: RateFn | Any, dt: float, x0: np.ndarray, fins0: np.ndarray,
+                 actuator: FinActuator = IDEAL_ACTUATOR, envelope: Envelope | None = None) -> None:
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: must be a finite number of seconds > 0, got {dt!r}")
+        self.rate = _rate_of(rate, batched=False)
+        self.dt = float(dt)
+        self.actuator = actuator
+        self.envelope = envelope
+        self.reset(x0, fins0)
+
+    def reset(self, x0: np.ndarray, fins0: np.ndarray) -> None:
+        """Back to t = 0 at (x0, fins0), fin rates zero."""
+        x0 = np.array(x0, dtype=float).reshape(-1)
+        fins0 = np.array(fins0, dtype=float).reshape(-1)
+        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(fins0))):
+            raise ValueError("initial condition: states and fins must be finite")
+        self.x = x0
+        self.fins = fins0
+        self.fin_rate = np.zeros_like(fins0)
+        self.k = 0
+        self.t = 0.0
+        self.status = StepStatus.OK
+        if self.envelope is not None:
+            self.env_status = self.envelope.status(x0, fins0)
+        else:
+            self.env_status = np.zeros(0, dtype=np.int8)
+
+    def step(self, cmd: np.ndarray) -> StepStatus:
+        """Advance one step with fin command ``cmd`` (m,) [rad]; returns the step's status."""
+        dt = self.dt
+        fins = self.actuator.step(self.fins, cmd, dt)
+        x = rk4_step(self.rate, self.x, fins, dt)
+        if not np.all(np.isfinite(x)):
+            self.status = StepStatus.DIVERGED
+            return self.status
+        status = StepStatus.OK
+        env = self.envelope
+        if env is not None:
+            st = env.status(x, fins)
+            self.env_status = st
+            if st.any():
+                if env.policy == "hold":
+                    self.status = StepStatus.HELD
+                    return self.status
+                status = StepStatus.STOPPED if env.policy == "stop" else StepStatus.OUTSIDE
+        self.fin_rate = (fins - self.fins) / dt
+        self.x = x
+        self.fins = fins
+        self.k += 1
+        self.t = self.k * dt
+        self.status = status
+        return status
+
+
+@dataclass
+class Trajectory:
+    """A simulated run: t (K+1,), x (K+1, n), fins (K+1, m); cmd (K, m) per step (fixed step)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    fins: np.ndarray
+    cmd: np.ndarray | None = None
+    fin_rate: np.ndarray | None = None
+    status: StepStatus = StepStatus.OK
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _commands(schedule: Callable[[Any], np.ndarray] | np.ndarray | None, n_steps: int, dt: float,
+              m: int, default: np.ndarray) -> np.ndarray:
+    if schedule is None:
+        return np.broadcast_to(default, (n_steps, m)).copy()
+    if callable(schedule):
+        cmds = np.asarray(schedule(np.arange(n_steps) * dt), dtype=float)
+    else:
+        cmds = np.asarray(schedule, dtype=float)
+    if cmds.ndim == 1 and cmds.size == m:          # one constant command
+        cmds = np.broadcast_to(cmds, (n_steps, m))
+    if cmds.shape[0] != n_steps or cmds.shape[-1] != m:
+        raise ValueError(f"commands: expected {n_steps} rows of {m} fin commands, got {cmds.shape}")
+    return cmds
+
+
+def _n_steps(t_final: float | None, dt: float, n_steps: int | None) -> int:
+    if n_steps is not None:
+        if int(n_steps) < 0:
+            raise ValueError(f"n_steps: must be >= 0, got {n_steps!r}")
+        return int(n_steps)
+    if t_final is None or not (math.isfinite(t_final) and t_final >= 0):
+        raise ValueError(f"t_final: must be a finite number of seconds >= 0, got {t_final!r}")
+    return int(round(t_final / dt))
+
+
+def simulate_rk4(dyn: Any, x0: np.ndarray, schedule: Any, dt: float, t_final: float | None = None,
+                 n_steps: int | None = None, fins0: np.ndarray | None = None,
+                 actuator: FinActuator = IDEAL_ACTUATOR, envelope: Envelope | None = None) -> Trajectory:
+    """Fixed-step run from x0; ``schedule`` is u(t) (callable), a command array (K, m) or None.
+
+    Runs ``n_steps`` (or round(t_final / dt)) steps, ending early when a step is held, stopped
+    or diverges (the trajectory then ends at the last accepted state).
+    """
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    if fins0 is None:
+        fins0 = getattr(dyn, "trim", (None, None))[1]
+        if fins0 is None:
+            raise ValueError("fins0: needed when the dynamics have no trim")
+    fins0 = np.asarray(fins0, dtype=float).reshape(-1)
+    K = _n_steps(t_final, dt, n_steps)
+    cmds = _commands(schedule, K, dt, fins0.size, fins0)
+    sim = FixedStepSim(dyn, dt, x0, fins0, actuator, envelope)
+    X = np.empty((K + 1, x0.size))
+    F = np.empty((K + 1, fins0.size))
+    FR = np.zeros((K + 1, fins0.size))
+    X[0], F[0] = sim.x, sim.fins
+    status = StepStatus.OK
+    k = 0
+    for k in range(K):
+        st = sim.step(cmds[k])
+        if st in (StepStatus.HELD, StepStatus.DIVERGED):
+            status = st
+            break
+        X[k + 1], F[k + 1], FR[k + 1] = sim.x, sim.fins, sim.fin_rate
+        if st == StepStatus.STOPPED:
+            status = st
+            k += 1
+            break
+        if st == StepStatus.OUTSIDE:
+            status = st
+    else:
+        k = K
+    n = sim.k + 1
+    return Trajectory(t=np.arange(n) * dt, x=X[:n], fins=F[:n], cmd=cmds[:n - 1], fin_rate=FR[:n],
+                      status=status, info={"dt": dt, "steps": sim.k})
+
+
+def simulate_rk4_batch(dyn: Any, X0: np.ndarray, schedule: Any, dt: float,
+                       t_final: float | None = None, n_steps: int | None = None,
+                       fins0: np.ndarray | None = None, actuator: FinActuator = IDEAL_ACTUATOR,
+                       envelope: Envelope | None = None) -> Trajectory:
+    """Fixed-step runs of N trajectories at once (same convention as :func:`simulate_rk4`).
+
+    X0 (N, n); fins0 (m,) or (N, m); ``schedule`` callable u(t) -> (m,)/(K, m), or commands
+    (K, m) or (K, N, m). Returns t (K+1,), x (K+1, N, n), fins (K+1, N, m); with an envelope,
+    ``info['inside']`` (K+1, N) marks states inside it (no policy is applied in batch runs).
+    """
+    rates = _rate_of(dyn, batched=True)
+    X0 = np.atleast_2d(np.asarray(X0, dtype=float))
+    N, n = X0.shape
+    if fins0 is None:
+        fins0 = getattr(dyn, "trim", (None, None))[1]
+        if fins0 is None:
+            raise ValueError("fins0: needed when the dynamics have no trim")
+    F0 = np.broadcast_to(np.asarray(fins0, dtype=float), (N, np.shape(fins0)[-1])).copy()
+    m = F0.shape[1]
+    K = _n_steps(t_final, dt, n_steps)
+    if schedule is None:
+        cmds = np.broadcast_to(F0, (K, N, m))
+    else:
+        c = np.asarray(schedule(np.arange(K) * dt) if callable(schedule) else schedule, dtype=float)
+        if c.ndim == 2:
+            c = c[:, None, :]
+        if c.shape[0] != K or c.shape[-1] != m:
+            raise ValueError(f"commands: expected {K} rows of {m} fin commands, got {c.shape}")
+        cmds = np.broadcast_to(c, (K, N, m))
+    X = np.empty((K + 1, N, n))
+    F = np.empty((K + 1, N, m))
+    X[0], F[0] = X0, F0
+    for k in range(K):
+        F[k + 1] = actuator.step(F[k], cmds[k], dt)
+        X[k + 1] = rk4_step_batch(rates, X[k], F[k + 1], dt)
+    info: dict[str, Any] = {"dt": dt, "steps": K}
+    if envelope is not None:
+        info["inside"] = envelope.inside(X, F)
+    return Trajectory(t=np.arange(K + 1) * dt, x=X, fins=F, cmd=np.asarray(cmds), info=info)
+
+
+def integrate_rk45(dyn: Any, x0: np.ndarray, schedule: Callable[[Any], np.ndarray], t_final: float,
+                   fins0: np.ndarray | None = None, actuator: FinActuator = IDEAL_ACTUATOR,
+                   rtol: float = 1e-8, atol: float | np.ndarray = 1e-10,
+                   t_eval: np.ndarray | None = None, max_step: float = math.inf,
+                   method: str = "RK45") -> Trajectory:
+    """Adaptive run of x' = f(x, fins(t)) over [0, t_final] via ``solve_ivp``.
+
+    The integration restarts at ``schedule.breakpoints()`` so no step straddles a jump; on each
+    piece the command is the piece's left-continuous value. Ideal-lag actuators (tau = 0) pass
+    the position-limited command; tau > 0 adds the fins as states (rate limit included). An
+    actuator with a rate limit but no lag has no continuous form and is rejected.
+    """
+    rate = _rate_of(dyn, batched=False)
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    n = x0.size
+    lagged = actuator.time_constant_s > 0
+    if not lagged and math.isfinite(actuator.rate_limit_rad_s):
+        raise ValueError("integrate_rk45: a rate-limited actuator needs time_constant_s > 0 "
+                         "(use simulate_rk4 for the discrete actuator)")
+    if lagged:
+        if fins0 is None:
+            fins0 = getattr(dyn, "trim", (None, None))[1]
+        fins0 = np.asarray(fins0, dtype=float).reshape(-1)
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise ValueError(f"t_final: must be > 0 s, got {t_final!r}")
+    bps = getattr(schedule, "breakpoints", lambda: np.zeros(0))()
+    edges = np.unique(np.concatenate([[0.0], bps[(bps > 0) & (bps < t_final)], [t_final]]))
+    if t_eval is None:
+        t_eval = np.linspace(0.0, t_final, 301)
+    t_eval = np.asarray(t_eval, dtype=float)
+    y = np.concatenate([x0, fins0]) if lagged else x0.copy()
+    ts: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    nfev = 0
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        b_left = np.nextafter(b, a)
+
+        def u_of(t: float, a=a, b_left=b_left) -> np.ndarray:
+            return schedule(min(max(t, a), b_left))
+
+        if lagged:
+            def fun(t: float, yy: np.ndarray, u_of=u_of) -> np.ndarray:
+                d = yy[n:]
+                return np.concatenate([rate(yy[:n], d), actuator.derivative(d, u_of(t))])
+        else:
+            def fun(t: float, yy: np.ndarray, u_of=u_of) -> np.ndarray:
+                return rate(yy, actuator.limit(u_of(t)))
+        last = i == len(edges) - 2
+        keep = (t_eval >= a) & ((t_eval < b) | (last & (t_eval <= b)))
+        sel = t_eval[keep]
+        t_solve = np.union1d(sel, [b])          # always land on b to start the next piece
+        sol = solve_ivp(fun, (a, b), y, method=method, rtol=rtol, atol=atol, t_eval=t_solve,
+                        max_step=max_step)
+        nfev += sol.nfev
+        if not sol.success:
+            raise RuntimeError(f"integrate_rk45: solver failed on [{a}, {b}] s: {sol.message}")
+        want = np.isin(sol.t, sel)
+        ts.append(sol.t[want])
+        ys.append(sol.y.T[want])
+        y = sol.y[:, -1]
+    t = np.concatenate(ts)
+    Y = np.concatenate(ys) if ys else np.zeros((0, y.size))
+    if lagged:
+        fins = Y[:, n:]
+    else:
+        fins = actuator.limit(schedule(t)) if t.size else np.zeros((0, 0))
+    return Trajectory(t=t, x=Y[:, :n], fins=np.asarray(fins), info={"nfev": nfev, "method": method,
+                                                                    "breakpoints": edges[1:-1]})
