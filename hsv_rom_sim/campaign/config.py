@@ -1,0 +1,203 @@
+"""Monte Carlo campaign definition (YAML in config/, degrees allowed at this boundary).
+
+::
+
+    model: default                 # model file path, or 'default' (the shipped IC3X ROM)
+    dynamics: rom                  # rom | reference (the full plant, for checks)
+    runs: 1000
+    seed: 1
+    sampling: lhs                  # lhs | random
+    step_rate_hz: 1000             # fixed-step RK4 rate
+    decimation: 10                 # keep every 10th step of the time series
+    maneuver: {type: tophat, amplitude_deg: 1.0, start_s: 0.5, width_s: 1.0, duration_s: 3.0}
+    dispersions:                   # offsets about trim (states), biases on fins, command timing
+      w:             {dist: normal, sigma: 0.5, unit: m/s}
+      theta:         {dist: uniform, min: -0.05, max: 0.05, unit: deg}
+      fin_bias:      {dist: normal, sigma: 0.02, unit: deg}       # every fin, independently
+      fin2:          {dist: normal, sigma: 0.01, unit: deg}       # one fin's bias
+      command_delay: {dist: uniform, min: 0.0, max: 0.02, unit: s}
+      command_scale: {dist: normal, mean: 1.0, sigma: 0.05}       # manoeuvre amplitude factor
+    reference_check: {runs: 5}     # fly a random subset on the reference plant and compare
+    output: campaigns/paper
+
+Distributions: ``normal`` (mean default 0, sigma > 0, optional ``clip`` in sigmas) and
+``uniform`` (min < max). A state name disperses the initial state about trim; an input name or
+``fin_bias`` adds a constant bias to the fin commands; ``command_delay`` shifts the manoeuvre in
+time (s, >= 0 after sampling); ``command_scale`` scales its amplitude. Mass properties are not
+inputs of a trained ROM, so they cannot be dispersed here (train a model with them as parameters).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..plants.base import USER_UNITS
+
+__all__ = ["Dispersion", "CampaignConfig", "load_campaign_config", "SPECIAL_DISPERSIONS"]
+
+SPECIAL_DISPERSIONS = ("fin_bias", "command_delay", "command_scale")
+MASS_PROPERTY_NAMES = ("mass", "mass_kg", "ixx", "iyy", "izz", "cg", "cg_x", "inertia")
+_TOP_KEYS = {"model", "dynamics", "runs", "seed", "sampling", "step_rate_hz", "decimation", "maneuver",
+             "dispersions", "reference_check", "output", "envelope_rtol"}
+
+
+@dataclass(frozen=True)
+class Dispersion:
+    """One dispersed quantity in SI: ``normal(mean, sigma)`` (optionally clipped) or ``uniform(lo, hi)``."""
+
+    name: str
+    dist: str
+    mean: float = 0.0
+    sigma: float = 0.0
+    lo: float = 0.0
+    hi: float = 0.0
+    clip_sigma: float = math.inf
+
+    def transform(self, u01: np.ndarray) -> np.ndarray:
+        """Map uniform [0, 1) samples (N,) to this distribution (inverse CDF)."""
+        if self.dist == "uniform":
+            return self.lo + u01 * (self.hi - self.lo)
+        from scipy.special import ndtri
+        eps = 0.5 / max(u01.size, 1) * 1e-6
+        z = ndtri(np.clip(u01, eps, 1 - eps))
+        if math.isfinite(self.clip_sigma):
+            z = np.clip(z, -self.clip_sigma, self.clip_sigma)
+        return self.mean + self.sigma * z
+
+
+def _num(field_name: str, v: Any) -> float:
+    if isinstance(v, bool):
+        raise ValueError(f"{field_name}: expected a number, got {v!r}")
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field_name}: expected a number, got {v!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{field_name}: must be finite, got {v!r}")
+    return x
+
+
+def _parse_dispersion(name: str, spec: Any, si_unit: str | None) -> Dispersion:
+    f = f"dispersions.{name}"
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"{f}: expected a mapping with 'dist', got {spec!r}")
+    dist = spec.get("dist")
+    allowed = {"normal": {"dist", "mean", "sigma", "unit", "clip"},
+               "uniform": {"dist", "min", "max", "unit"}}
+    if dist not in allowed:
+        raise ValueError(f"{f}.dist: must be 'normal' or 'uniform', got {dist!r}")
+    unknown = set(spec) - allowed[dist]
+    if unknown:
+        raise ValueError(f"{f}: unknown keys {sorted(unknown)} for {dist} (allowed: {sorted(allowed[dist])})")
+    unit = spec.get("unit")
+    scale = 1.0
+    if unit is not None and si_unit is not None and unit != si_unit:
+        if unit in USER_UNITS and USER_UNITS[unit][0] == si_unit:
+            scale = USER_UNITS[unit][1]
+        else:
+            ok = [si_unit] + [u for u, (si, _) in USER_UNITS.items() if si == si_unit]
+            raise ValueError(f"{f}.unit: {unit!r} does not fit {name} (allowed: {ok})")
+    if dist == "normal":
+        sigma = _num(f"{f}.sigma", spec.get("sigma"))
+        if sigma <= 0:
+            raise ValueError(f"{f}.sigma: must be > 0, got {sigma}")
+        clip = spec.get("clip")
+        clip_v = math.inf if clip is None else _num(f"{f}.clip", clip)
+        if clip_v <= 0:
+            raise ValueError(f"{f}.clip: must be > 0 sigmas, got {clip_v}")
+        mean_default = 1.0 if name == "command_scale" else 0.0
+        return Dispersion(name, "normal", mean=_num(f"{f}.mean", spec.get("mean", mean_default)) * scale,
+                          sigma=sigma * scale, clip_sigma=clip_v)
+    lo = _num(f"{f}.min", spec.get("min"))
+    hi = _num(f"{f}.max", spec.get("max"))
+    if not lo < hi:
+        raise ValueError(f"{f}: min must be < max, got min={lo} >= max={hi}")
+    return Dispersion(name, "uniform", lo=lo * scale, hi=hi * scale)
+
+
+@dataclass
+class CampaignConfig:
+    """A validated campaign; dispersions in SI units."""
+
+    model: str = "default"
+    dynamics: str = "rom"
+    runs: int = 1000
+    seed: int = 1
+    sampling: str = "lhs"
+    step_rate_hz: float = 1000.0
+    decimation: int = 10
+    maneuver: dict[str, Any] = field(default_factory=lambda: {"type": "tophat"})
+    dispersions: list[Dispersion] = field(default_factory=list)
+    reference_runs: int = 0
+    output: str | None = None
+    envelope_rtol: float = 0.0
+
+    def validate_names(self, state_names: Sequence[str], input_names: Sequence[str]) -> None:
+        """Every dispersion must name a state, an input or a special quantity."""
+        known = set(state_names) | set(input_names) | set(SPECIAL_DISPERSIONS)
+        for d in self.dispersions:
+            if d.name.lower() in MASS_PROPERTY_NAMES:
+                raise ValueError(f"dispersions.{d.name}: mass properties are not inputs of the model; "
+                                 f"disperse states ({', '.join(state_names)}), fins or "
+                                 f"{', '.join(SPECIAL_DISPERSIONS)}")
+            if d.name not in known:
+                raise ValueError(f"dispersions.{d.name}: unknown quantity (allowed: states "
+                                 f"{list(state_names)}, inputs {list(input_names)}, {list(SPECIAL_DISPERSIONS)})")
+
+
+def load_campaign_config(source: str | Path | Mapping[str, Any],
+                         units: Mapping[str, str] | None = None) -> CampaignConfig:
+    """Parse a campaign YAML (path) or mapping; ``units`` maps quantity names to SI units."""
+    if isinstance(source, (str, Path)):
+        from ..sampling.config import read_yaml
+        cfg = read_yaml(source)
+    else:
+        cfg = dict(source)
+    unknown = set(cfg) - _TOP_KEYS
+    if unknown:
+        raise ValueError(f"unknown keys {sorted(unknown)} (allowed: {sorted(_TOP_KEYS)})")
+    units = dict(units or {})
+    units.update({"fin_bias": "rad", "command_delay": "s", "command_scale": ""})
+    runs = cfg.get("runs", 1000)
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs: must be an integer >= 1, got {runs!r}")
+    seed = cfg.get("seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    sampling = cfg.get("sampling", "lhs")
+    if sampling not in ("lhs", "random"):
+        raise ValueError(f"sampling: must be 'lhs' or 'random', got {sampling!r}")
+    dyn = cfg.get("dynamics", "rom")
+    if dyn not in ("rom", "reference"):
+        raise ValueError(f"dynamics: must be 'rom' or 'reference', got {dyn!r}")
+    rate = _num("step_rate_hz", cfg.get("step_rate_hz", 1000.0))
+    if not 1.0 <= rate <= 1e5:
+        raise ValueError(f"step_rate_hz: must be in [1, 100000] Hz, got {rate}")
+    dec = cfg.get("decimation", 10)
+    if isinstance(dec, bool) or not isinstance(dec, int) or dec < 1:
+        raise ValueError(f"decimation: must be an integer >= 1, got {dec!r}")
+    man = cfg.get("maneuver", {"type": "tophat"})
+    if not isinstance(man, Mapping):
+        raise ValueError(f"maneuver: expected a mapping, got {man!r}")
+    disp = cfg.get("dispersions") or {}
+    if not isinstance(disp, Mapping):
+        raise ValueError(f"dispersions: expected a mapping of quantity names, got {type(disp).__name__}")
+    ref = cfg.get("reference_check") or {}
+    if not isinstance(ref, Mapping) or set(ref) - {"runs"}:
+        raise ValueError(f"reference_check: expected {{runs: N}}, got {ref!r}")
+    ref_runs = ref.get("runs", 0)
+    if isinstance(ref_runs, bool) or not isinstance(ref_runs, int) or not 0 <= ref_runs <= runs:
+        raise ValueError(f"reference_check.runs: must be an integer in [0, runs={runs}], got {ref_runs!r}")
+    rtol = _num("envelope_rtol", cfg.get("envelope_rtol", 0.0))
+    if rtol < 0:
+        raise ValueError(f"envelope_rtol: must be >= 0, got {rtol}")
+    return CampaignConfig(
+        model=str(cfg.get("model", "default")), dynamics=dyn, runs=runs, seed=seed, sampling=sampling,
+        step_rate_hz=rate, decimation=dec, maneuver=dict(man),
+        dispersions=[_parse_dispersion(str(k), v, units.get(str(k))) for k, v in disp.items()],
+        reference_runs=ref_runs, output=None if cfg.get("output") is None else str(cfg["output"]),
+        envelope_rtol=rtol)
