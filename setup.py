@@ -47,6 +47,7 @@ setup(
         ],
         'test': [
             'pytest>=7',
+            'pytest-timeout',
             'hypothesis>=6',
             'rosbags>=0.10',
             'mcap-ros2-support>=0.5',
