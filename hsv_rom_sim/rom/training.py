@@ -344,12 +344,18 @@ def resolve_training_box(plant: Plant, cfg: TrainConfig) -> SampleBox:
 # --- the loop --------------------------------------------------------------------------------
 
 def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = None,
-          log: Callable[[str], None] | None = None) -> TrainResult:
-    """Run the Figure 1 loop for ``cfg``; see the module docstring."""
+          log: Callable[[str], None] | None = None, plant: Plant | None = None) -> TrainResult:
+    """Run the Figure 1 loop for ``cfg``; see the module docstring.
+
+    ``plant`` (optional) replaces ``cfg.plant``/``cfg.plant_args`` with a ready instance.
+    ``progress`` receives :class:`TrainProgress` events; ``log`` one line of text per event
+    worth reading (failed points, candidates, the result).
+    """
     say = log or (lambda s: None)
     emit = progress or (lambda p: None)
     timings = {"sampling_s": 0.0, "fit_s": 0.0, "test_s": 0.0}
-    plant = load_plant(cfg.plant, **cfg.plant_args)
+    if plant is None:
+        plant = load_plant(cfg.plant, **cfg.plant_args)
     box = resolve_training_box(plant, cfg)
     n, m = plant.n_states, plant.n_inputs
     names = plant.state_names + plant.input_names
@@ -376,8 +382,6 @@ def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = N
         store_dir = None
         if cfg.store:
             root = Path(cfg.store)
-            if not root.is_absolute() and cfg.base_dir:
-                root = Path(cfg.base_dir) / root
             store_dir = root / spec_hash({**spec_base, "n": n_pts, "seed": seed, "kind": kind_,
                                           "chunk": cfg.sample_chunk})
 
