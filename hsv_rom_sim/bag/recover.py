@@ -1,0 +1,202 @@
+"""Salvage a truncated MCAP bag (writer killed, disk full) into a finished, indexed bag.
+
+``recover_bag(src, dst)`` walks each .mcap of ``src`` front to back (``_mcap.scan``), keeps every
+complete record (schemas, channels, messages in complete chunks, loose messages) and the complete
+messages of a chunk cut short (decompressed as far as its bytes go, CRC unverifiable), and writes
+them with the original schemas, QoS metadata, times and sequence numbers into a new bag
+directory ``dst`` (metadata.yaml + MCAP). The report says what was kept and what was lost: the
+cut-off bytes, chunks that failed their CRC, and, where a metadata.yaml gives per-topic counts,
+how many messages of each topic are missing. Messages a killed writer still held in memory (its
+open chunk, at most its flush period) were never on disk and cannot be recovered.
+"""
+from __future__ import annotations
+
+import mmap
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from . import _mcap as M
+from .qos import parse_qos
+from .writer import BagWriter
+
+__all__ = ["recover_bag", "RecoveryReport", "FileRecovery"]
+
+
+@dataclass
+class FileRecovery:
+    """What recovery found in one .mcap file."""
+
+    path: str
+    file_size: int
+    valid_bytes: int
+    finished: bool                       # had a valid summary and footer already
+    stop_reason: str
+    complete_chunks: int
+    bad_chunks: list[str] = field(default_factory=list)
+    partial_chunk: dict[str, Any] | None = None
+    messages: dict[str, int] = field(default_factory=dict)
+    messages_from_partial_chunk: int = 0
+    last_log_time_ns: int | None = None
+
+
+@dataclass
+class RecoveryReport:
+    source: str
+    output: str
+    files: list[FileRecovery]
+    messages: dict[str, int]                       # recovered per topic
+    expected: dict[str, int] | None = None         # per topic, from a metadata.yaml
+    lost: dict[str, int] | None = None             # expected - recovered, where known
+
+    @property
+    def total_recovered(self) -> int:
+        return sum(self.messages.values())
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["total_recovered"] = self.total_recovered
+        return d
+
+    def summary(self) -> str:
+        """A human-readable account of what was kept and lost."""
+        lines = [f"recovered {self.total_recovered} messages from {self.source} into {self.output}"]
+        for f in self.files:
+            state = "finished (had summary/footer)" if f.finished else "unfinished"
+            lines.append(f"  {Path(f.path).name}: {state}, {f.valid_bytes}/{f.file_size} bytes readable, "
+                         f"{f.complete_chunks} complete chunks")
+            if f.stop_reason:
+                lines.append(f"    stopped at: {f.stop_reason}")
+            lost_bytes = f.file_size - f.valid_bytes
+            if lost_bytes and not f.finished:
+                lines.append(f"    {lost_bytes} bytes after the last complete record were dropped")
+            if f.partial_chunk:
+                pc = f.partial_chunk
+                lines.append(f"    partial chunk at offset {pc['offset']} ({pc['have_bytes']} of {pc['length']} bytes): "
+                             f"{f.messages_from_partial_chunk} complete messages kept (CRC not verifiable)")
+            for b in f.bad_chunks:
+                lines.append(f"    LOST chunk: {b}")
+            if f.last_log_time_ns is not None and not f.finished:
+                lines.append(f"    last recovered log time {f.last_log_time_ns} ns; anything the writer had not "
+                             "flushed after it (at most its flush period) was never on disk")
+        for topic, n in sorted(self.messages.items()):
+            extra = ""
+            if self.lost is not None and topic in self.lost:
+                extra = f" (expected {self.expected[topic]}, lost {self.lost[topic]})"
+            lines.append(f"  {topic}: {n}{extra}")
+        return "\n".join(lines)
+
+
+def _mcap_files(src: Path) -> tuple[list[Path], dict[str, Any] | None]:
+    if src.is_file():
+        return [src], None
+    meta = None
+    mp = src / "metadata.yaml"
+    if mp.is_file():
+        try:
+            doc = yaml.safe_load(mp.read_text(encoding="utf-8")) or {}
+            meta = doc.get("rosbag2_bagfile_information", doc)
+        except yaml.YAMLError:
+            meta = None
+    files = sorted(src.glob("*.mcap"))
+    if not files:
+        raise FileNotFoundError(f"no .mcap file in {src}")
+    return files, meta
+
+
+def recover_bag(src: str | os.PathLike, dst: str | os.PathLike | None = None, *,
+                compression: str | None = None) -> RecoveryReport:
+    """Recover ``src`` (bag directory or .mcap) into the new bag directory ``dst``
+    (default ``<src>_recovered``). Returns a RecoveryReport (``.summary()`` for people)."""
+    src = Path(src)
+    if not src.exists():
+        raise FileNotFoundError(f"no bag at {src}")
+    if dst is None:
+        base = src.with_suffix("") if src.is_file() else src
+        dst = base.parent / f"{base.name}_recovered"
+    dst = Path(dst)
+    files, meta = _mcap_files(src)
+    reports: list[FileRecovery] = []
+    totals: dict[str, int] = {}
+    writer = BagWriter(dst, flush_thread=False, compression=compression,
+                       custom_data={"hsv_rom_sim.recovered_from": str(src)})
+    try:
+        added: dict[str, str] = {}
+        for path in files:
+            reports.append(_recover_file(path, writer, added, totals))
+    finally:
+        writer.close()
+    expected = lost = None
+    if meta and meta.get("topics_with_message_count"):
+        expected = {t["topic_metadata"]["name"]: int(t.get("message_count", 0))
+                    for t in meta["topics_with_message_count"]}
+        if sum(expected.values()) > 0:
+            lost = {k: max(0, v - totals.get(k, 0)) for k, v in expected.items()}
+        else:
+            expected = None
+    return RecoveryReport(str(src), str(dst), reports, totals, expected, lost)
+
+
+def _recover_file(path: Path, writer: BagWriter, added: dict[str, str], totals: dict[str, int]) -> FileRecovery:
+    with open(path, "rb") as fh:
+        size = os.fstat(fh.fileno()).st_size
+        if size == 0:
+            return FileRecovery(str(path), 0, 0, False, "empty file", 0)
+        buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            res = M.scan(buf)
+            finished = M.read_summary(buf, M.read_header(buf)[2]) is not None
+            rep = FileRecovery(str(path), size, res.valid_end if not finished else size, finished,
+                               "" if finished else res.stop_reason, len(res.chunks),
+                               [f"offset {r.offset}, log times {r.start}..{r.end} ns: {e}" for r, e in res.bad_chunks])
+            chan_topic: dict[int, str] = {}
+
+            def ensure(cid: int) -> str | None:
+                if cid in chan_topic:
+                    return chan_topic[cid]
+                ch = res.channels.get(cid)
+                if ch is None:
+                    return None
+                sch = res.schemas.get(ch.schema_id)
+                if sch is None:
+                    return None
+                if ch.topic not in added:
+                    writer.add_topic(ch.topic, sch.name, parse_qos(ch.metadata.get("offered_qos_profiles", "")),
+                                     schema=sch.data.decode("utf-8"),
+                                     type_hash=ch.metadata.get("topic_type_hash", ""))
+                    added[ch.topic] = sch.name
+                chan_topic[cid] = ch.topic
+                return ch.topic
+
+            def emit(msgs: list[tuple[int, int, int, int, bytes]]) -> int:
+                n = 0
+                for cid, seq, lt, pt, data in sorted(msgs, key=lambda m: m[2]):
+                    topic = ensure(cid)
+                    if topic is None:
+                        continue
+                    writer.write(topic, data, lt, pt, sequence=seq)
+                    rep.messages[topic] = rep.messages.get(topic, 0) + 1
+                    totals[topic] = totals.get(topic, 0) + 1
+                    rep.last_log_time_ns = lt if rep.last_log_time_ns is None else max(rep.last_log_time_ns, lt)
+                    n += 1
+                return n
+
+            for cid in sorted(res.channels):
+                ensure(cid)   # topics without surviving messages are still declared
+            for ref in res.chunks:
+                emit(M.chunk_messages(M.chunk_data(buf, ref)))
+            emit([M.parse_message(buf, b, ln) for b, ln in res.loose_messages])
+            if res.partial_chunk is not None and not finished:
+                pc = res.partial_chunk
+                data = res.partial_records
+                M.register_chunk_definitions(data, res.schemas, res.channels)
+                rep.partial_chunk = {"offset": pc.offset, "length": pc.length, "have_bytes": size - pc.offset,
+                                     "start_ns": pc.start, "end_ns": pc.end, "compression": pc.compression}
+                rep.messages_from_partial_chunk = emit(M.chunk_messages(data))
+            writer.flush()
+        finally:
+            buf.close()
+    return rep
