@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from itertools import combinations_with_replacement
 from math import comb
-from typing import Literal, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
 
@@ -299,15 +299,66 @@ class TermEvaluator:
         if self._M is not None:
             np.dot(self._M, self._pw, out=self._table)
         if self.mode == "factors":
-            np.take(self._table_flat, self.factor_index, out=self._gather)
-            np.prod(self._gather, axis=0, out=self._feat)
-            return self._feat
+            g = self._gather
+            np.take(self._table_flat, self.factor_index, out=g, mode="clip")
+            feat = self._feat
+            if g.shape[0] == 1:
+                np.copyto(feat, g[0])
+                return feat
+            np.multiply(g[0], g[1], out=feat)
+            for k in range(2, g.shape[0]):
+                np.multiply(feat, g[k], out=feat)
+            return feat
         feat, tab = self._feat, self._table_flat
         for view, parents, factors, b1, b2 in self._lv:
-            np.take(feat, parents, out=b1)
-            np.take(tab, factors, out=b2)
+            np.take(feat, parents, out=b1, mode="clip")
+            np.take(tab, factors, out=b2, mode="clip")
             np.multiply(b1, b2, out=view)
         return feat
+
+    def point_kernel(self) -> "tuple[np.ndarray, Any]":
+        """(z buffer, fn): write z (d,) into the buffer, call fn() -> features (no arguments,
+        no allocation, everything bound as locals: the fastest single-point path)."""
+        take, mult, dot, copyto = np.take, np.multiply, np.dot, np.copyto
+        pw = self._pw
+        rows = self._pw_rows
+        z = rows[1]
+        pairs = [(rows[k - 1], rows[k]) for k in range(2, len(rows))]
+        M, table, tab = self._M, self._table, self._table_flat
+        feat = self._feat
+        if self.mode == "factors":
+            fidx, g = self.factor_index, self._gather
+            g0 = g[0]
+            g1 = g[1] if g.shape[0] > 1 else None
+            grest = [g[k] for k in range(2, g.shape[0])]
+
+            def kernel() -> np.ndarray:
+                for a, b in pairs:
+                    mult(a, z, out=b)
+                if M is not None:
+                    dot(M, pw, out=table)
+                take(tab, fidx, out=g, mode="clip")
+                if g1 is None:
+                    copyto(feat, g0)
+                    return feat
+                mult(g0, g1, out=feat)
+                for row in grest:
+                    mult(feat, row, out=feat)
+                return feat
+        else:
+            lv = self._lv
+
+            def kernel() -> np.ndarray:
+                for a, b in pairs:
+                    mult(a, z, out=b)
+                if M is not None:
+                    dot(M, pw, out=table)
+                for view, parents, factors, b1, b2 in lv:
+                    take(feat, parents, out=b1, mode="clip")
+                    take(tab, factors, out=b2, mode="clip")
+                    mult(b1, b2, out=view)
+                return feat
+        return z, kernel
 
     def _batch_buffers(self, n: int) -> tuple:
         buf = self._batch.get(n)
@@ -341,13 +392,13 @@ class TermEvaluator:
             np.dot(self._M, pw, out=table)
         if self.mode == "factors":
             fidx = self.factor_index
-            np.take(flat, fidx[0], axis=0, out=feat)
+            np.take(flat, fidx[0], axis=0, out=feat, mode="clip")
             for k in range(1, fidx.shape[0]):
-                np.take(flat, fidx[k], axis=0, out=extra)
+                np.take(flat, fidx[k], axis=0, out=extra, mode="clip")
                 feat *= extra
             return feat
         for view, parents, factors, b1, b2 in extra:
-            np.take(feat, parents, axis=0, out=b1)
-            np.take(flat, factors, axis=0, out=b2)
+            np.take(feat, parents, axis=0, out=b1, mode="clip")
+            np.take(flat, factors, axis=0, out=b2, mode="clip")
             np.multiply(b1, b2, out=view)
         return feat

@@ -302,16 +302,32 @@ class RomModel:
         else:
             self.x0, self.u0, self.f0 = np.zeros(n), np.zeros(m), np.zeros(n)
         self.trim = None if trim is None else tuple(np.asarray(a, dtype=float).copy() for a in trim)
-        # --- evaluation tables ------------------------------------------------------------
+        self._evaluator_mode = evaluator_mode
+        self._build_eval()
+
+    # --- evaluation tables (rebuilt after unpickling) --------------------------------------
+    _EVAL_KEYS = ("evaluator", "_Ce", "rate", "_batch_chunk")
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k not in self._EVAL_KEYS}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._build_eval()
+
+    def _build_eval(self) -> None:
+        n, m = self.n_states, self.n_inputs
+        q = n_outputs(self.form, n, m)
         names = self.state_names + self.input_names
         self.poly_index = np.array([names.index(v) for v in self.poly_inputs], dtype=np.intp)
-        pbox = box.subset(self.poly_inputs)
-        self.poly_box = pbox
-        self._center = pbox.center.copy()
-        self._inv_hw = 1.0 / pbox.half_width
-        if evaluator_mode == "auto":
-            evaluator_mode = "factors" if self.terms.size < 0.6 * self.basis.n_terms else "recurrence"
-        self.evaluator: TermEvaluator = self.basis.evaluator(self.terms, evaluator_mode)
+        self.poly_box = self.box.subset(self.poly_inputs)
+        center = self.poly_box.center.copy()
+        inv_hw = 1.0 / self.poly_box.half_width
+        self._center, self._inv_hw = center, inv_hw
+        mode = self._evaluator_mode
+        if mode == "auto":
+            mode = "factors" if self.terms.size < 0.6 * self.basis.n_terms else "recurrence"
+        self.evaluator: TermEvaluator = self.basis.evaluator(self.terms, mode)
         Ce = np.zeros((q, self.evaluator.n_features))
         Ce[:, self.evaluator.positions] = self.coef
         if self.form != "1step":
@@ -319,16 +335,47 @@ class RomModel:
             perm = np.concatenate([np.r_[i * n:(i + 1) * n, n * n + i * m:n * n + (i + 1) * m]
                                    for i in range(n)])
             Ce = Ce[perm]
-        self._Ce = np.ascontiguousarray(Ce)
-        self._w = np.empty(n + m)
-        self._wx, self._wu = self._w[:n], self._w[n:]
-        self._z = np.empty(self.poly_index.size)
-        self._M = np.empty(q)
-        self._AB = self._M.reshape(n, n + m) if self.form != "1step" else None
-        self._w0 = np.concatenate([self.x0, self.u0]) if self.form == "2step_exact" \
-            else np.zeros(n + m)
-        self._dw = np.empty(n + m)
+        self._Ce = Ce = np.ascontiguousarray(Ce)
         self._batch_chunk = 2048
+        # --- the single-point fast path: every buffer, view and index table bound once --------
+        z, kernel = self.evaluator.point_kernel()
+        dot, subtract, concatenate = np.dot, np.subtract, np.concatenate
+        # z = P [x; u; 1]: selection, centring and scaling to [-1, 1] in one product
+        P = np.zeros((self.poly_index.size, n + m + 1))
+        P[np.arange(self.poly_index.size), self.poly_index] = inv_hw
+        P[:, -1] = -center * inv_hw
+        w1 = np.empty(n + m + 1)
+        w1[-1] = 1.0
+        w = w1[:n + m]
+        form, f0 = self.form, self.f0
+        w0 = np.concatenate([self.x0, self.u0]) if form == "2step_exact" else np.zeros(n + m)
+        self._w0 = w0
+        M = np.empty(q)
+        AB = M.reshape(n, n + m) if form != "1step" else None
+        dw = np.empty(n + m)
+        empty = np.empty
+
+        if form == "1step":
+            def rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+                """State rates (n,) at one state x (n,) and input u (m,): the single-point fast
+                path (precomputed index tables and buffers; the result is the only allocation)."""
+                concatenate((x, u), out=w)
+                dot(P, w1, out=z)
+                return Ce @ kernel()
+        else:
+            def rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+                """State rates (n,) at one state x (n,) and input u (m,): the single-point fast
+                path (precomputed index tables and buffers; the result is the only allocation)."""
+                concatenate((x, u), out=w)
+                dot(P, w1, out=z)
+                dot(Ce, kernel(), out=M)
+                subtract(w, w0, out=dw)
+                out = empty(n)
+                dot(AB, dw, out=out)
+                out += f0
+                return out
+
+        self.rate = rate  # type: ignore[method-assign]
 
     # --- shapes and names -------------------------------------------------------------------
     @property
@@ -345,28 +392,9 @@ class RomModel:
         return self.box.contains(W, rtol)
 
     # --- evaluation ---------------------------------------------------------------------------
-    def rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """State rates (n,) at one state x (n,) and input u (m,): the single-point fast path.
-
-        Precomputed index tables and buffers; the returned array is the only allocation.
-        """
-        w = self._w
-        self._wx[...] = x
-        self._wu[...] = u
-        z = self._z
-        np.take(w, self.poly_index, out=z)
-        z -= self._center
-        z *= self._inv_hw
-        feat = self.evaluator.point(z)
-        out = np.empty(self.n_states)
-        if self.form == "1step":
-            np.dot(self._Ce, feat, out=out)
-            return out
-        np.dot(self._Ce, feat, out=self._M)
-        np.subtract(w, self._w0, out=self._dw)
-        np.dot(self._AB, self._dw, out=out)
-        out += self.f0
-        return out
+    def rate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:  # replaced per instance
+        """State rates (n,) at one state x (n,) and input u (m,): the single-point fast path."""
+        raise RuntimeError("model evaluation tables not built")
 
     def rates(self, X: np.ndarray, U: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """State rates (N, n) for states X (N, n) and inputs U (N, m): the batched path.

@@ -242,6 +242,8 @@ class TrainResult:
     failed: list[FailedPoint]
     timings: dict[str, float]
     config: TrainConfig
+    train_samples: SampleSet | None = None
+    test_samples: SampleSet | None = None
 
 
 # --- helpers ---------------------------------------------------------------------------------
@@ -605,4 +607,5 @@ def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = N
     }
     emit(TrainProgress("done", 1.0, f"{model.summary()}", len(allset), rep.nrmse_max))
     say(f"final: {model.summary()} (uncompressed {before:.3e}); converged={converged}")
-    return TrainResult(model, converged, best, candidates, history, failed, timings, cfg)
+    return TrainResult(model, converged, best, candidates, history, failed, timings, cfg,
+                       allset, test)
