@@ -1,0 +1,248 @@
+"""IC3X-like flexible hypersonic vehicle: 16 states, 4 fin inputs (paper Tables 2 and 3).
+
+States (paper Table 3 order, SI): u v w [m/s] body velocity (FRD); p q r [rad/s] body rates;
+x y z [m] NED displacement from the start point, z positive down from the reference altitude h0
+(altitude = h0 - z); phi theta psi [rad] 3-2-1 Euler angles; eta1 eta2 [-] lateral and
+longitudinal bending amplitudes; eta1dot eta2dot [1/s]. Inputs fin1..fin4 [rad] (sign convention
+in geometry.py / docs/plant-model.md: equal positive deflections pitch the nose up).
+
+Flat-Earth 6-DOF in body axes, constant gravity, Ixz = 0, constant thrust T along body x:
+
+    u' = r v - q w - g sin(theta) + (X + T)/m
+    v' = p w - r u + g cos(theta) sin(phi) + Y/m
+    w' = q u - p v + g cos(theta) cos(phi) + Z/m
+    p' = (L + (Iyy - Izz) q r)/Ixx,  q' = (M + (Izz - Ixx) r p)/Iyy,  r' = (N + (Ixx - Iyy) p q)/Izz
+    phi' = p + (q sin(phi) + r cos(phi)) tan(theta),  theta' = q cos(phi) - r sin(phi)
+    psi' = (q sin(phi) + r cos(phi)) / cos(theta),    [x' y' z'] = C_bn^T [u v w]
+    eta_i'' = Q_i / M_gen - 2 zeta w eta_i' - w^2 eta_i       (mean axes, Waszak & Schmidt 1988)
+
+x and y enter no rate (flat Earth); z enters only through the atmosphere at h0 - z.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..base import DEG, Plant, SampleBox, Variable
+from .aero import Loads, PanelAero
+from .atmosphere import G0, VALID_MAX_M, VALID_MIN_M, atmosphere
+from .geometry import IC3XGeometry, MeshSpec, build_mesh
+from .structure import IXX, IYY, IZZ, MASS_KG, StructureSpec, build_modes
+
+__all__ = ["IC3XPlant", "STATES", "INPUTS", "DEFAULT_ALTITUDE_M", "DEFAULT_SPEED_MPS",
+           "DEFAULT_MESH_LEVEL", "BOX_USER_UNITS"]
+
+DEFAULT_ALTITUDE_M = 25_000.0
+DEFAULT_SPEED_MPS = 1757.0
+DEFAULT_MESH_LEVEL = 3
+
+STATES = (
+    Variable("u", "m/s", "body axial velocity (x forward)"),
+    Variable("v", "m/s", "body lateral velocity (y starboard)"),
+    Variable("w", "m/s", "body vertical velocity (z down)"),
+    Variable("p", "rad/s", "roll rate"),
+    Variable("q", "rad/s", "pitch rate"),
+    Variable("r", "rad/s", "yaw rate"),
+    Variable("x", "m", "north displacement (NED) from the start point"),
+    Variable("y", "m", "east displacement (NED) from the start point"),
+    Variable("z", "m", "down displacement from the reference altitude h0 (altitude = h0 - z)"),
+    Variable("phi", "rad", "roll angle (3-2-1 Euler)"),
+    Variable("theta", "rad", "pitch angle (3-2-1 Euler)"),
+    Variable("psi", "rad", "yaw angle (3-2-1 Euler)"),
+    Variable("eta1", "1", "lateral bending amplitude (nose deflection / length, +y)", modal=True),
+    Variable("eta2", "1", "longitudinal bending amplitude (nose deflection / length, +z)", modal=True),
+    Variable("eta1dot", "1/s", "lateral bending rate", modal=True),
+    Variable("eta2dot", "1/s", "longitudinal bending rate", modal=True),
+)
+INPUTS = tuple(Variable(f"fin{i}", "rad", f"fin {i} deflection ({c} clock position; + = nose-up share)")
+               for i, c in zip(range(1, 5), ("45 deg upper-starboard", "135 deg lower-starboard",
+                                             "225 deg lower-port", "315 deg upper-port")))
+
+#: The default sampling box in user units (config/ic3x_ranges.yaml holds the same numbers):
+#: paper Table 3 with documented shifts/widenings (docs/plant-model.md, "Sampling box").
+BOX_USER_UNITS: dict[str, tuple[float, float, str]] = {
+    "u": (1744.0, 1770.0, "m/s"),
+    "v": (-0.01, 0.01, "m/s"),
+    "w": (221.0, 285.0, "m/s"),
+    "p": (-0.6, 0.6, "deg/s"),
+    "q": (-23.0, 29.0, "deg/s"),
+    "r": (-0.6, 0.6, "deg/s"),
+    "x": (0.0, 5400.0, "m"),
+    "y": (-0.1, 0.1, "m"),
+    "z": (-6.0, 9.0, "m"),
+    "phi": (-0.6, 0.6, "deg"),
+    "theta": (-1.2, 12.0, "deg"),
+    "psi": (-0.6, 0.6, "deg"),
+    "eta1": (-0.001, 0.001, "1"),
+    "eta2": (-0.001, 0.001, "1"),
+    "eta1dot": (-0.1, 0.1, "1/s"),
+    "eta2dot": (-0.1, 0.1, "1/s"),
+    "fin1": (7.35, 8.85, "deg"),
+    "fin2": (7.35, 8.85, "deg"),
+    "fin3": (7.35, 8.85, "deg"),
+    "fin4": (7.35, 8.85, "deg"),
+}
+
+
+def _si(value: float, unit: str) -> float:
+    return value * DEG if unit in ("deg", "deg/s") else value
+
+
+class IC3XPlant(Plant):
+    """IC3X-like flexible vehicle (see module docstring and docs/plant-model.md).
+
+    ``mesh_level`` sets the panel mesh (MeshSpec.from_level); ``mesh`` (a MeshSpec mapping)
+    overrides it. ``thrust_n`` None trims at (``trim_speed_mps``, ``altitude_m``) at construction
+    and keeps that thrust. ``aerodynamics`` False gives the in-vacuo vehicle (tests of the modes).
+    """
+
+    plant_id = "ic3x"
+    states = STATES
+    inputs = INPUTS
+
+    def __init__(self, mesh_level: int = DEFAULT_MESH_LEVEL, altitude_m: float = DEFAULT_ALTITUDE_M,
+                 trim_speed_mps: float = DEFAULT_SPEED_MPS, thrust_n: float | None = None,
+                 geometry: Mapping[str, Any] | None = None, structure: Mapping[str, Any] | None = None,
+                 mesh: Mapping[str, Any] | None = None, aerodynamics: bool = True,
+                 chunk_rows: int = 128) -> None:
+        if not (np.isfinite(altitude_m) and VALID_MIN_M + 1000 <= altitude_m <= VALID_MAX_M - 1000):
+            raise ValueError(f"altitude_m: must be in [{VALID_MIN_M + 1000:.0f}, {VALID_MAX_M - 1000:.0f}] m "
+                             f"(US 1976 layers modelled), got {altitude_m!r}")
+        if not (np.isfinite(trim_speed_mps) and 1000.0 <= trim_speed_mps <= 2500.0):
+            raise ValueError(f"trim_speed_mps: must be in [1000, 2500] m/s, got {trim_speed_mps!r}")
+        if thrust_n is not None and not (np.isfinite(thrust_n) and thrust_n >= 0):
+            raise ValueError(f"thrust_n: must be a finite number >= 0 or None (trim), got {thrust_n!r}")
+        if not isinstance(chunk_rows, (int, np.integer)) or chunk_rows < 1:
+            raise ValueError(f"chunk_rows: must be an integer >= 1, got {chunk_rows!r}")
+        self.geometry = IC3XGeometry(**{k: (tuple(v) if k == "fin_clock_deg" else v)
+                                        for k, v in dict(geometry or {}).items()})
+        self.structure_spec = StructureSpec(**dict(structure or {}))
+        self.mesh_level = int(mesh_level) if mesh is None else None
+        self.mesh_spec = MeshSpec(**dict(mesh)) if mesh is not None else MeshSpec.from_level(mesh_level)
+        self.altitude_m = float(altitude_m)
+        self.trim_speed_mps = float(trim_speed_mps)
+        self.aerodynamics = bool(aerodynamics)
+        self.chunk_rows = int(chunk_rows)
+        self.mass = MASS_KG
+        self.inertia = np.array([IXX, IYY, IZZ])
+        self.g = G0
+        self.modes = build_modes(self.geometry, self.structure_spec)
+        self.mesh = build_mesh(self.geometry, self.mesh_spec)
+        self.aero = PanelAero(self.mesh, *self._modal_vectors())
+        self._trim_cache = None
+        if thrust_n is None:
+            from .trim import solve_trim
+            self.thrust_n = 0.0
+            res = solve_trim(self, speed_mps=self.trim_speed_mps, free_thrust=True)
+            self.thrust_n = res.thrust_n
+            self._trim_cache = replace(res, residual=res.residual)
+        else:
+            self.thrust_n = float(thrust_n)
+
+    # --- set-up ----------------------------------------------------------------------------
+    def _modal_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """psi (2, P, 3) panel displacement per unit eta and Omega (2, P, 3) section rotation."""
+        m = self.mesh
+        Phi, dPhi = self.modes.shape(m.xi)
+        arm = m.r - m.sec                       # offset from the section centre on the axis
+        P = m.n_panels
+        omega = np.zeros((2, P, 3))
+        omega[0, :, 2] = -dPhi                  # lateral: deflection +y, rotation about z
+        omega[1, :, 1] = dPhi                   # longitudinal: deflection +z, rotation about y
+        psi = np.zeros((2, P, 3))
+        psi[0, :, 1] = Phi
+        psi[1, :, 2] = Phi
+        psi = psi + np.cross(omega, arm[None])
+        return psi, omega
+
+    @property
+    def n_panels(self) -> int:
+        return self.mesh.n_panels
+
+    def config(self) -> dict[str, Any]:
+        cfg: dict[str, Any] = {
+            "altitude_m": self.altitude_m, "trim_speed_mps": self.trim_speed_mps,
+            "thrust_n": float(self.thrust_n), "geometry": self.geometry.to_dict(),
+            "structure": self.structure_spec.to_dict(), "aerodynamics": self.aerodynamics}
+        if self.mesh_level is not None:
+            cfg["mesh_level"] = self.mesh_level
+        else:
+            cfg["mesh"] = dict(vars(self.mesh_spec))
+        return cfg
+
+    def default_box(self) -> SampleBox:
+        names = self.state_names + self.input_names
+        lo = np.array([_si(BOX_USER_UNITS[n][0], BOX_USER_UNITS[n][2]) for n in names])
+        hi = np.array([_si(BOX_USER_UNITS[n][1], BOX_USER_UNITS[n][2]) for n in names])
+        return SampleBox(names, lo, hi, tuple(v.unit for v in self.variables))
+
+    # --- model -----------------------------------------------------------------------------
+    def loads(self, X: np.ndarray, U: np.ndarray) -> Loads:
+        """Aerodynamic loads (body axes, about the CG) for states X (N, 16), fins U (N, 4)."""
+        X, U = self.check_batch(X, U)
+        parts = [self._loads(X[s:s + self.chunk_rows], U[s:s + self.chunk_rows])
+                 for s in range(0, X.shape[0], self.chunk_rows)]
+        return Loads(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("F", "M", "Q")))
+
+    def _loads(self, X, U) -> Loads:
+        atm = atmosphere(self.altitude_m - X[:, 8])
+        return self.aero.loads(X[:, 0:3], X[:, 3:6], X[:, 12:14], X[:, 14:16], U, atm.rho, atm.a)
+
+    def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """State rates (N, 16) for X (N, 16), U (N, 4); real or complex (complex step)."""
+        return self._rates(X, U, self.thrust_n)
+
+    def _rates(self, X, U, thrust) -> np.ndarray:
+        N = X.shape[0]
+        dtype = np.result_type(X, U, float)
+        out = np.empty((N, 16), dtype=dtype)
+        thrust = np.broadcast_to(np.asarray(thrust), (N,))
+        for s in range(0, N, self.chunk_rows):
+            sl = slice(s, s + self.chunk_rows)
+            out[sl] = self._rates_chunk(X[sl], U[sl], thrust[sl])
+        return out
+
+    def _rates_chunk(self, X, U, thrust):
+        u, v, w, p, q, r = (X[:, i] for i in range(6))
+        phi, th, ps = X[:, 9], X[:, 10], X[:, 11]
+        eta, etad = X[:, 12:14], X[:, 14:16]
+        if self.aerodynamics:
+            ld = self._loads(X, U)
+            F, Mo, Q = ld.F, ld.M, ld.Q
+        else:
+            F = np.zeros((X.shape[0], 3), dtype=X.dtype)
+            Mo, Q = F, F[:, :2]
+        m, g = self.mass, self.g
+        Ixx, Iyy, Izz = self.inertia
+        sf, cf = np.sin(phi), np.cos(phi)
+        st, ct = np.sin(th), np.cos(th)
+        sp, cp = np.sin(ps), np.cos(ps)
+        du = r * v - q * w - g * st + (F[:, 0] + thrust) / m
+        dv = p * w - r * u + g * ct * sf + F[:, 1] / m
+        dw = q * u - p * v + g * ct * cf + F[:, 2] / m
+        dp = (Mo[:, 0] + (Iyy - Izz) * q * r) / Ixx
+        dq = (Mo[:, 1] + (Izz - Ixx) * r * p) / Iyy
+        dr = (Mo[:, 2] + (Ixx - Iyy) * p * q) / Izz
+        dx = u * ct * cp + v * (sf * st * cp - cf * sp) + w * (cf * st * cp + sf * sp)
+        dy = u * ct * sp + v * (sf * st * sp + cf * cp) + w * (cf * st * sp - sf * cp)
+        dz = -u * st + v * sf * ct + w * cf * ct
+        qs = q * sf + r * cf
+        dphi = p + qs * st / ct
+        dth = q * cf - r * sf
+        dpsi = qs / ct
+        om, ze = self.modes.omega, self.modes.zeta
+        deta = etad
+        detad = Q / self.modes.generalized_mass - 2 * ze * om * etad - om * om * eta
+        return np.stack([du, dv, dw, dp, dq, dr, dx, dy, dz, dphi, dth, dpsi,
+                         deta[:, 0], deta[:, 1], detad[:, 0], detad[:, 1]], axis=1)
+
+    # --- trim --------------------------------------------------------------------------------
+    def trim(self, speed_mps: float | None = None):
+        """Steady wings-level trim at ``speed_mps`` (default the construction speed) and h0."""
+        from .trim import solve_trim
+        spd = self.trim_speed_mps if speed_mps is None else float(speed_mps)
+        if self._trim_cache is not None and spd == self.trim_speed_mps:
+            return self._trim_cache
+        return solve_trim(self, speed_mps=spd, free_thrust=True)

@@ -1,0 +1,79 @@
+"""IC3X-like plant: trim residual, the paper's pitch-up manoeuvre and the sampling box."""
+import numpy as np
+import pytest
+
+from hsv_rom_sim.plants.ic3x import IC3XPlant, fin_schedule, pitch_maneuver, solve_trim
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return IC3XPlant()
+
+
+@pytest.fixture(scope="module")
+def trimmed(plant):
+    return plant.trim()
+
+
+@pytest.fixture(scope="module")
+def maneuver(plant, trimmed):
+    return pitch_maneuver(plant, trimmed, dt=1e-3, t_end=3.0)
+
+
+def test_trim_residual_below_1e8_of_trim_forces(plant, trimmed):
+    assert trimmed.converged
+    assert trimmed.residual < 1e-8
+    f = plant.f(trimmed.x0[None], trimmed.u0[None])[0]
+    W = plant.mass * plant.g
+    forces = np.concatenate([plant.mass * f[0:3], plant.inertia * f[3:6] / plant.geometry.length_m])
+    assert np.max(np.abs(forces)) < 1e-8 * W
+    assert abs(f[8]) < 1e-8 * trimmed.speed_mps                    # level: no climb
+    assert np.all(f[[9, 10, 11, 12, 13]] == 0.0)                    # angles, eta steady
+    assert np.max(np.abs(f[14:16])) * plant.modes.generalized_mass / plant.geometry.length_m < 1e-8 * W
+
+
+def test_trim_state_is_wings_level_and_symmetric(plant, trimmed):
+    x0, u0 = trimmed.x0, trimmed.u0
+    assert x0[0] == pytest.approx(1757.0)
+    assert np.all(x0[[1, 3, 4, 5, 6, 7, 8, 9, 11, 12, 14, 15]] == 0.0)
+    assert x0[10] == pytest.approx(np.arctan(x0[2] / x0[0]), abs=1e-15)
+    assert np.all(u0 == u0[0])
+    assert trimmed.thrust_n == pytest.approx(plant.thrust_n, rel=1e-12)
+    assert plant.default_box().contains(np.concatenate([x0, u0])[None])[0]
+
+
+def test_fixed_thrust_trim_recovers_speed(plant, trimmed):
+    res = solve_trim(plant, free_thrust=False)
+    assert res.residual < 1e-8
+    assert res.speed_mps == pytest.approx(1757.0, rel=1e-9)
+    np.testing.assert_allclose(res.x0, trimmed.x0, rtol=1e-8, atol=1e-10)
+
+
+def test_fin_schedule_is_a_one_second_top_hat():
+    t = np.array([0.0, 0.5, 0.999, 1.0, 2.0])
+    U = fin_schedule(t, np.full(4, 0.1), step_deg=1.0, t_on=0.0, duration_s=1.0)
+    np.testing.assert_allclose(U[:3], 0.1 + np.deg2rad(1.0))
+    np.testing.assert_allclose(U[3:], 0.1)
+
+
+def test_maneuver_stays_inside_the_box_with_margin(plant, maneuver):
+    """The whole 3-s manoeuvre (RK4 at 1 ms) lies inside the default box; every state that
+    enters a rate keeps >= 5 % of its width to both bounds (x, y enter none)."""
+    box = plant.default_box()
+    Z = np.concatenate([maneuver.X, maneuver.U], axis=1)
+    assert np.all(box.contains(Z))
+    lo = (Z.min(axis=0) - box.lo) / (box.hi - box.lo)
+    hi = (box.hi - Z.max(axis=0)) / (box.hi - box.lo)
+    margin = np.minimum(lo, hi)
+    names = box.names
+    for i, n in enumerate(names):
+        if n not in ("x", "y"):
+            assert margin[i] >= 0.05, f"{n}: margin {margin[i]:.3f} of the width"
+
+
+def test_maneuver_is_a_pitch_up(plant, trimmed, maneuver):
+    X = maneuver.X
+    k1 = int(round(1.0 / 1e-3))
+    assert np.max(X[:k1, 4]) > np.deg2rad(2.0)                     # q > 0 after the step
+    assert np.max(X[:, 10]) > trimmed.x0[10] + np.deg2rad(0.5)    # theta rises
+    assert np.max(np.abs(X[:, [1, 3, 5, 7, 9, 11, 12, 14]])) < 1e-9   # lateral stays at rest
