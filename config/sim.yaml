@@ -1,0 +1,31 @@
+# sim_node parameters (ros2 run hsv_rom_sim sim_node --ros-args --params-file config/sim.yaml).
+# The values are the node's defaults; test_node_config keeps this file and the code equal.
+# Units: SI, degrees only where a name says _deg. Override single states of the trim with
+#   initial_state: {q: 0.01, theta: 0.09}   (SI: m, m/s, rad, rad/s)
+sim_node:
+  ros__parameters:
+    model_path: ""                        # trained model file (.npz); empty: the shipped IC3X model
+    plant: "rom"                          # rom: the SVD ROM; reference: the full plant (slow; for comparisons)
+    reference_plant: ""                   # plant spec for plant=reference, e.g. ic3x; empty: the model's plant
+    step_rate_hz: 500.0                   # integration steps per second of sim time (dt = 1/step_rate_hz)
+    publish_rate_hz: 100.0                # published states per second of sim time; must divide step_rate_hz
+    real_time_factor: 1.0                 # sim seconds per wall second; 0 = as fast as possible
+    publish_clock: true                   # publish rosgraph_msgs/Clock on /clock
+    frame_convention: "enu"               # enu: REP 103/105 ENU/FLU; ned: NED/FRD with _ned/_frd frame ids
+    odom_frame_id: ""                     # frame of the pose; empty: odom (enu) or odom_ned (ned)
+    base_frame_id: ""                     # frame of the twist and IMU; empty: base_link (enu) or base_link_frd (ned)
+    fin_position_limit_deg: 20.0          # fin deflection limit |fin| [deg]; 0 = none
+    fin_rate_limit_deg_s: 300.0           # fin rate limit [deg/s]; 0 = none
+    fin_time_constant_s: 0.0              # first-order fin lag [s]; 0 = ideal
+    envelope_policy: "warn"               # when the state leaves the training box: warn | hold | stop
+    envelope_tolerance: 0.0               # fraction of each box width tolerated outside it
+    envelope_ignore: ['']                 # box variables not checked
+    record: false                         # record every published and received message to a bag
+    bag_directory: "bags"                 # parent folder of the bags (bags/<run>/metadata.yaml + MCAP)
+    bag_name: ""                          # run folder name; empty: sim_<date>_<time>
+    diagnostics_rate_hz: 1.0              # diagnostics publications per wall second
+    duration_s: 0.0                       # stop after this much sim time; 0 = run until shut down
+    start_paused: false                   # start paused (use ~/step or ~/pause false)
+    max_catchup_s: 0.5                    # sim time caught up back to back after a stall; beyond it steps are missed
+    spin_us: 200.0                        # busy-wait before each deadline [us] (lower lateness, more CPU)
+    timing_log: ""                        # write per-step timings (.npz) here at exit

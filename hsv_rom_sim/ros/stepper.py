@@ -1,0 +1,582 @@
+"""The stepping process of sim_node: fixed dt on a steady clock, shared memory in and out.
+
+This module imports no ROS package: the node starts it as ``python -m hsv_rom_sim.ros.stepper``
+(its own process, so neither the GIL nor the rclpy executor can delay a step) and talks to it
+through one ``multiprocessing.shared_memory`` block:
+
+- ``cmd``  (float64, 1 + m): fin commands under a seqlock (the node is the only writer: it makes
+  the sequence odd, writes, makes it even; the stepper retries a read that saw an odd or a
+  changed sequence). The stepper reads it once at the start of every step.
+- ``ctl``  (int64): request/acknowledge pair for control operations (pause, resume, step,
+  reset, stop), status, counters (overruns, missed steps), the ring's head.
+- ``ring`` (float64, R x W) with per-slot sequence numbers ``ring_seq`` (int64): one record per
+  step (global index, step k, sim time, epoch, status, step compute time, lateness, the
+  applied command's sequence, state, fins, fin rates, the command, variables outside the box).
+  The writer sets the slot's sequence to -1, writes, then sets it to the record's index; a
+  reader keeps a copied row only when the sequence equals the index before and after the copy.
+- ``env`` (int64, 2 x d): per envelope variable the current status (-1, 0, +1) and the number of
+  steps spent outside.
+
+Schedule: step j after the last (re)start runs at deadline t0 + j P with P = dt / rtf on
+``time.perf_counter_ns`` (CLOCK_MONOTONIC); it sleeps until ~``spin_us`` before the deadline
+and busy-waits the rest. A late loop does not sleep, so it catches up back to back, at most
+``max_catchup_steps`` behind; beyond that the schedule moves on and the skipped slots count
+as missed steps. A step that starts more than one period late counts as an overrun. Sim time is
+k dt, so the trajectory depends only on the command each step reads, never on wall-clock jitter.
+``rtf = 0`` runs as fast as possible.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from multiprocessing import shared_memory
+from typing import Any, Sequence
+
+import numpy as np
+
+__all__ = ["Layout", "StepperConfig", "SharedSim", "Op", "Status", "sleep_until", "floor_loop",
+           "run_stepper", "start_stepper", "wait_ready", "main"]
+
+
+class Op:
+    NONE = 0
+    PAUSE = 1
+    RESUME = 2
+    STEP = 3
+    RESET = 4
+    EXIT = 5
+
+
+class Status:
+    STARTING = 0
+    RUNNING = 1
+    PAUSED = 2
+    HELD = 3        # envelope policy hold: paused at the last state inside the box
+    STOPPED = 4     # envelope policy stop: left the box, run ended
+    DIVERGED = 5    # a step gave a non-finite state: paused at the last finite one
+    FINISHED = 6    # reached max_steps
+    EXITED = 7
+    ERROR = 8
+    NAMES = {0: "starting", 1: "running", 2: "paused", 3: "held", 4: "stopped", 5: "diverged",
+             6: "finished", 7: "exited", 8: "error"}
+
+
+# ctl indices (int64)
+REQ_SEQ, REQ_OP, REQ_ARG, ACK_SEQ, ACK_RES = 0, 1, 2, 3, 4
+STATUS, HEAD, OVERRUNS, MISSED, STEPS, EPOCH, PID, LATE_MAX_US = 5, 6, 7, 8, 9, 10, 11, 12
+STEP_K, RUN_START_NS, LAST_STEP_NS, SIM_START_K, OUT_STEPS = 14, 15, 16, 17, 18
+CTL_LEN = 32
+
+# ring record columns (float64)
+C_IDX, C_K, C_T, C_EPOCH, C_STATUS, C_STEP_US, C_LATE_US, C_CMDSEQ, C_NOUT = range(9)
+HEADER_COLS = 9
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Sizes of the shared block: n states, m inputs, d envelope variables, R ring slots."""
+
+    n: int
+    m: int
+    d: int
+    ring_size: int = 4096
+
+    @property
+    def width(self) -> int:
+        return HEADER_COLS + self.n + 3 * self.m
+
+    @property
+    def cols(self) -> dict[str, slice]:
+        n, m, h = self.n, self.m, HEADER_COLS
+        return {"x": slice(h, h + n), "fins": slice(h + n, h + n + m),
+                "fin_rate": slice(h + n + m, h + n + 2 * m), "cmd": slice(h + n + 2 * m, h + n + 3 * m)}
+
+    def _sizes(self) -> list[tuple[str, Any, tuple[int, ...]]]:
+        return [("ctl", np.int64, (CTL_LEN,)), ("ring_seq", np.int64, (self.ring_size,)),
+                ("env", np.int64, (2, max(self.d, 1))), ("cmd", np.float64, (1 + self.m,)),
+                ("ring", np.float64, (self.ring_size, self.width))]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(int(np.prod(s)) * np.dtype(t).itemsize for _, t, s in self._sizes())
+
+    def views(self, buf: memoryview) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {}
+        off = 0
+        for name, dt, shape in self._sizes():
+            cnt = int(np.prod(shape))
+            out[name] = np.ndarray(shape, dtype=dt, buffer=buf, offset=off)
+            off += cnt * np.dtype(dt).itemsize
+        return out
+
+
+@dataclass
+class StepperConfig:
+    """Everything the stepping process needs (JSON-able). Units SI; rates in Hz."""
+
+    shm_name: str
+    layout: dict[str, int]
+    dynamics: dict[str, Any]
+    dt: float
+    real_time_factor: float = 1.0
+    x0: list[float] = field(default_factory=list)
+    fins0: list[float] = field(default_factory=list)
+    actuator: dict[str, float] = field(default_factory=dict)
+    envelope_policy: str = "warn"
+    envelope_ignore: list[str] = field(default_factory=list)
+    envelope_tolerance: float = 0.0
+    max_catchup_steps: int = 250
+    start_paused: bool = False
+    max_steps: int = 0              # 0: no limit
+    spin_us: float = 200.0
+    timing_log: str = ""            # .npz with per-step k, step_us, lateness_us at exit
+    parent_pid: int = 0
+
+
+def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns) -> int:
+    """Sleep to ``spin_ns`` before the deadline, busy-wait the rest; returns the time reached."""
+    now = clock()
+    rem = deadline_ns - now
+    if rem > spin_ns:
+        time.sleep((rem - spin_ns) * 1e-9)
+    now = clock()
+    while now < deadline_ns:
+        now = clock()
+    return now
+
+
+def floor_loop(rate_hz: float, seconds: float, spin_us: float = 200.0,
+               max_catchup_steps: int | None = None) -> dict[str, Any]:
+    """The host's floor: the stepper's pacing with no model and no ROS, for ``seconds``.
+
+    Same absolute schedule, sleep-until and bounded catch-up as :func:`run_stepper`; returns
+    lateness_us (array), missed and the loop's rtf (ticks x period / wall time).
+    """
+    period = int(round(1e9 / rate_hz))
+    spin = int(spin_us * 1000)
+    catch = max_catchup_steps if max_catchup_steps is not None else int(0.5 * rate_hz)
+    n = int(round(seconds * rate_hz))
+    late = np.empty(n)
+    clock = time.perf_counter_ns
+    t0 = clock()
+    j = 0
+    missed = 0
+    first = None
+    for i in range(n):
+        j += 1
+        deadline = t0 + j * period
+        now = clock()
+        if now < deadline:
+            now = sleep_until(deadline, spin, clock)
+        behind = (now - deadline) // period
+        if behind > catch:
+            skip = behind - catch
+            j += skip
+            missed += skip
+            deadline = t0 + j * period
+        late[i] = (now - deadline) * 1e-3
+        if first is None:
+            first = deadline
+    wall = (clock() - t0) * 1e-9
+    return {"lateness_us": late, "missed_steps": int(missed), "ticks": n, "wall_s": wall}
+
+
+class SharedSim:
+    """The node's side of the shared block (also usable without ROS, e.g. in tests)."""
+
+    def __init__(self, layout: Layout, name: str | None = None, create: bool = True) -> None:
+        self.layout = layout
+        if create:
+            self.shm = shared_memory.SharedMemory(create=True, size=layout.nbytes, name=name)
+            self.shm.buf[:layout.nbytes] = bytes(layout.nbytes)
+        else:
+            self.shm = _attach(name)
+        self.owner = create
+        v = layout.views(self.shm.buf)
+        self.ctl, self.ring_seq, self.env, self.cmd, self.ring = (
+            v["ctl"], v["ring_seq"], v["env"], v["cmd"], v["ring"])
+        if create:
+            self.ctl[HEAD] = -1
+            self.ring_seq[:] = -2
+        self.cols = layout.cols
+        self._next = 0
+        self.dropped = 0
+        self._req = 0
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    # --- commands (the node is the only writer) --------------------------------------------
+    def write_command(self, cmd: Sequence[float]) -> int:
+        """Publish a fin command (m,) to the stepper; returns its sequence number (1, 2, ...)."""
+        c = self.cmd
+        s = int(c[0])
+        c[0] = s + 1                    # odd: writing
+        c[1:] = cmd
+        c[0] = s + 2                    # even: done
+        return (s + 2) // 2
+
+    def read_command(self) -> tuple[np.ndarray, int]:
+        return _read_cmd(self.cmd)
+
+    # --- control -----------------------------------------------------------------------------
+    def request(self, op: int, arg: int = 0, timeout_s: float = 2.0) -> int:
+        """Send a control op and wait for its acknowledgement; returns the stepper's result.
+
+        Raises TimeoutError when the stepper does not answer within ``timeout_s``.
+        """
+        ctl = self.ctl
+        self._req = int(ctl[REQ_SEQ]) + 1
+        ctl[REQ_OP] = op
+        ctl[REQ_ARG] = arg
+        ctl[REQ_SEQ] = self._req
+        end = time.monotonic() + timeout_s
+        spins = 0
+        while ctl[ACK_SEQ] != self._req:
+            spins += 1
+            if spins > 200:
+                time.sleep(0.0001)
+            if time.monotonic() > end:
+                raise TimeoutError(f"stepper did not acknowledge op {op} within {timeout_s} s "
+                                   f"(status {Status.NAMES.get(int(ctl[STATUS]), ctl[STATUS])})")
+        return int(ctl[ACK_RES])
+
+    @property
+    def status(self) -> int:
+        return int(self.ctl[STATUS])
+
+    def counters(self) -> dict[str, int]:
+        c = self.ctl
+        return {"overruns": int(c[OVERRUNS]), "missed_steps": int(c[MISSED]),
+                "steps": int(c[STEPS]), "epoch": int(c[EPOCH]), "k": int(c[STEP_K]),
+                "steps_outside": int(c[OUT_STEPS]),
+                "head": int(c[HEAD])}
+
+    def envelope_status(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.layout.d
+        return self.env[0, :d].copy(), self.env[1, :d].copy()
+
+    # --- states out --------------------------------------------------------------------------
+    def drain(self, max_records: int | None = None) -> np.ndarray:
+        """Records written since the last drain, oldest first (K, W); skips overwritten ones."""
+        head = int(self.ctl[HEAD])
+        R = self.layout.ring_size
+        start = self._next
+        if head < start:
+            return np.zeros((0, self.layout.width))
+        if head - start + 1 > R - 8:              # the writer lapped us: keep the newest
+            new_start = head - (R - 8) + 1
+            self.dropped += new_start - start
+            start = new_start
+        if max_records is not None and head - start + 1 > max_records:
+            head = start + max_records - 1
+        idx = np.arange(start, head + 1)
+        slots = idx % R
+        s1 = self.ring_seq[slots].copy()
+        rows = self.ring[slots].copy()
+        s2 = self.ring_seq[slots]
+        ok = (s1 == idx) & (s2 == idx)
+        if not ok.all():          # HEAD moves after a slot is sealed, so a bad slot was lapped
+            self.dropped += int(np.count_nonzero(~ok))
+            rows = rows[ok]
+        self._next = head + 1
+        return rows
+
+    def skip_to_head(self) -> None:
+        self._next = int(self.ctl[HEAD]) + 1
+
+    def close(self) -> None:
+        for a in ("ctl", "ring_seq", "env", "cmd", "ring"):
+            setattr(self, a, None)
+        try:
+            self.shm.close()
+        except BufferError:
+            pass
+        if self.owner:
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def _attach(name: str) -> shared_memory.SharedMemory:
+    """Attach to an existing block without letting this process's resource tracker own it."""
+    shm = shared_memory.SharedMemory(name=name, create=False)
+    try:   # Python < 3.13 registers attached blocks too and would unlink them at exit
+        from multiprocessing import resource_tracker
+        resource_tracker.unregister(shm._name, "shared_memory")  # type: ignore[attr-defined]
+    except Exception:
+        pass
+    return shm
+
+
+def _read_cmd(c: np.ndarray) -> tuple[np.ndarray, int]:
+    while True:
+        s1 = c[0]
+        if int(s1) % 2 == 0:
+            vals = c[1:].copy()
+            if c[0] == s1:
+                return vals, int(s1) // 2
+
+
+def run_stepper(cfg: StepperConfig) -> int:
+    """The stepping loop (see the module docstring). Returns the process exit code."""
+    from ..sim.actuator import FinActuator
+    from ..sim.dynamics import load_dynamics
+    from ..sim.envelope import Envelope
+    from ..sim.integrators import FixedStepSim, StepStatus
+
+    layout = Layout(**cfg.layout)
+    shared = SharedSim(layout, name=cfg.shm_name, create=False)
+    ctl, ring, ring_seq, envv, cmdv = shared.ctl, shared.ring, shared.ring_seq, shared.env, shared.cmd
+    ctl[PID] = os.getpid()
+    try:
+        dyn = load_dynamics(cfg.dynamics)
+        act = FinActuator(**cfg.actuator) if cfg.actuator else FinActuator()
+        env = Envelope(dyn.box, dyn.state_names, dyn.input_names, cfg.envelope_policy,
+                       cfg.envelope_ignore, cfg.envelope_tolerance)
+        if (len(dyn.state_names), len(dyn.input_names), env.dim) != (layout.n, layout.m, layout.d):
+            raise ValueError(f"stepper: dynamics sizes (n, m, d) = {(len(dyn.state_names), len(dyn.input_names), env.dim)}"
+                             f" differ from the shared layout {(layout.n, layout.m, layout.d)}")
+        x0 = np.asarray(cfg.x0, dtype=float)
+        fins0 = np.asarray(cfg.fins0, dtype=float)
+        sim = FixedStepSim(dyn.rate, cfg.dt, x0, fins0, act, env)
+    except Exception as exc:   # report and exit: the node shows the reason
+        print(f"stepper: cannot start: {exc}", file=sys.stderr, flush=True)
+        ctl[STATUS] = Status.ERROR
+        shared.close()
+        return 2
+
+    cols = layout.cols
+    sx, sf, sfr, sc = cols["x"], cols["fins"], cols["fin_rate"], cols["cmd"]
+    R = layout.ring_size
+    d = layout.d
+    dt = cfg.dt
+    rtf = cfg.real_time_factor
+    period = int(round(dt / rtf * 1e9)) if rtf > 0 else 0
+    spin = int(cfg.spin_us * 1000)
+    catch = int(cfg.max_catchup_steps)
+    clock = time.perf_counter_ns
+    ppid = cfg.parent_pid or os.getppid()
+
+    # timing log (grown by doubling)
+    log_n = 0
+    log = np.empty((4096, 3)) if cfg.timing_log else None
+
+    idx = -1
+    epoch = 0
+
+    def write(status: int, step_us: float, late_us: float, cmdseq: int, cmd: np.ndarray) -> None:
+        nonlocal idx
+        idx += 1
+        slot = idx % R
+        ring_seq[slot] = -1
+        row = ring[slot]
+        row[C_IDX] = idx
+        row[C_K] = sim.k
+        row[C_T] = sim.t
+        row[C_EPOCH] = epoch
+        row[C_STATUS] = status
+        row[C_STEP_US] = step_us
+        row[C_LATE_US] = late_us
+        row[C_CMDSEQ] = cmdseq
+        st = sim.env_status
+        nout = int(np.count_nonzero(st))
+        row[C_NOUT] = nout
+        row[sx] = sim.x
+        row[sf] = sim.fins
+        row[sfr] = sim.fin_rate
+        row[sc] = cmd
+        ring_seq[slot] = idx
+        ctl[HEAD] = idx
+        ctl[STEP_K] = sim.k
+        if d:
+            envv[0, :d] = st
+            if nout:
+                envv[1, :d] += st != 0
+                ctl[OUT_STEPS] += 1
+
+    def one_step(late_ns: int) -> int:
+        nonlocal log_n, log
+        cmd, cseq = _read_cmd(cmdv)
+        t_a = clock()
+        st = sim.step(cmd)
+        step_ns = clock() - t_a
+        ctl[STEPS] += 1
+        accepted = st in (StepStatus.OK, StepStatus.OUTSIDE, StepStatus.STOPPED)
+        if accepted:
+            write(int(st), step_ns * 1e-3, late_ns * 1e-3, cseq, cmd)
+        if log is not None:
+            if log_n == log.shape[0]:
+                log = np.concatenate([log, np.empty_like(log)])
+            log[log_n] = (sim.k, step_ns * 1e-3, late_ns * 1e-3)
+            log_n += 1
+        return int(st)
+
+    sig = {"stop": False}
+
+    def on_term(signum: int, frame: Any) -> None:
+        sig["stop"] = True
+
+    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the terminal's Ctrl-C is the node's to handle
+
+    cmd0 = np.asarray(cfg.fins0, dtype=float)
+    write(0, 0.0, 0.0, 0, cmd0)
+    status = Status.PAUSED if cfg.start_paused else Status.RUNNING
+    ctl[STATUS] = status
+    t0 = clock()
+    ctl[RUN_START_NS] = t0
+    j = 0
+    next_check = t0
+    exit_code = 0
+    halted = {Status.PAUSED, Status.HELD, Status.STOPPED, Status.DIVERGED, Status.FINISHED}
+    status_of = {int(StepStatus.HELD): Status.HELD, int(StepStatus.STOPPED): Status.STOPPED,
+                 int(StepStatus.DIVERGED): Status.DIVERGED}
+    max_steps = int(cfg.max_steps)
+    while True:
+        # --- control requests ---------------------------------------------------------------
+        req = ctl[REQ_SEQ]
+        if req != ctl[ACK_SEQ]:
+            op = int(ctl[REQ_OP])
+            arg = int(ctl[REQ_ARG])
+            res = 0
+            if op == Op.PAUSE:
+                if status == Status.RUNNING:
+                    status = Status.PAUSED
+            elif op == Op.RESUME:
+                if status in (Status.PAUSED, Status.HELD, Status.DIVERGED):
+                    status = Status.RUNNING
+                    t0, j = clock(), 0          # a new schedule: no catch-up for the pause
+                elif status != Status.RUNNING:
+                    res = -2
+            elif op == Op.STEP:
+                if status in (Status.PAUSED, Status.HELD, Status.DIVERGED):
+                    n = max(arg, 1)
+                    for _ in range(n):
+                        st = one_step(0)
+                        res = st
+                        if st in status_of:
+                            status = status_of[st]
+                            break
+                        if status != Status.PAUSED:
+                            status = Status.PAUSED
+                else:
+                    res = -1                    # not paused
+            elif op == Op.RESET:
+                sim.reset(x0, fins0)
+                epoch += 1
+                ctl[EPOCH] = epoch
+                if d:
+                    envv[1, :d] = 0
+                cmd, cseq = _read_cmd(cmdv)
+                write(0, 0.0, 0.0, cseq, cmd)
+                if status in (Status.HELD, Status.STOPPED, Status.DIVERGED, Status.FINISHED):
+                    status = Status.PAUSED if arg else Status.RUNNING
+                t0, j = clock(), 0
+            elif op == Op.EXIT:
+                ctl[STATUS] = status
+                ctl[ACK_RES] = 0
+                ctl[ACK_SEQ] = req
+                break
+            ctl[STATUS] = status
+            ctl[ACK_RES] = res
+            ctl[ACK_SEQ] = req
+        if sig["stop"]:
+            break
+        now = clock()
+        if now >= next_check:                 # orphaned? (the node died without telling us)
+            next_check = now + 250_000_000
+            if os.getppid() != ppid:
+                exit_code = 3
+                break
+        if status in halted:
+            time.sleep(0.0003)
+            continue
+        # --- pacing --------------------------------------------------------------------------
+        j += 1
+        late = 0
+        if period:
+            deadline = t0 + j * period
+            if now < deadline:
+                now = sleep_until(deadline, spin, clock)
+            late = now - deadline
+            behind = late // period
+            if behind > catch:                  # too far behind: give up the oldest slots
+                skip = behind - catch
+                j += skip
+                ctl[MISSED] += skip
+                deadline = t0 + j * period
+                late = now - deadline
+            if late > period:
+                ctl[OVERRUNS] += 1
+                if late > ctl[LATE_MAX_US] * 1000:
+                    ctl[LATE_MAX_US] = late // 1000
+        ctl[LAST_STEP_NS] = now
+        st = one_step(late)
+        if st in status_of:
+            status = status_of[st]
+            ctl[STATUS] = status
+        elif max_steps and sim.k >= max_steps:
+            status = Status.FINISHED
+            ctl[STATUS] = status
+    ctl[STATUS] = Status.EXITED
+    if log is not None:
+        lg = log[:log_n]
+        np.savez(cfg.timing_log, k=lg[:, 0], step_us=lg[:, 1], lateness_us=lg[:, 2],
+                 missed_steps=int(ctl[MISSED]), overruns=int(ctl[OVERRUNS]),
+                 run_start_ns=int(ctl[RUN_START_NS]), last_step_ns=int(ctl[LAST_STEP_NS]),
+                 dt=dt, real_time_factor=rtf, final_k=sim.k)
+    shared.close()
+    return exit_code
+
+
+def start_stepper(cfg: StepperConfig, python: str | None = None,
+                  stderr: Any = None) -> subprocess.Popen:
+    """Launch ``python -m hsv_rom_sim.ros.stepper`` with ``cfg`` (JSON on stdin)."""
+    cfg.parent_pid = os.getpid()
+    proc = subprocess.Popen([python or sys.executable, "-m", "hsv_rom_sim.ros.stepper", "--stdin"],
+                            stdin=subprocess.PIPE, stderr=stderr, close_fds=True)
+    assert proc.stdin is not None
+    proc.stdin.write(json.dumps(asdict(cfg)).encode())
+    proc.stdin.close()
+    return proc
+
+
+def wait_ready(shared: SharedSim, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Wait until the stepper wrote its first record; raise with its exit status if it died."""
+    end = time.monotonic() + timeout_s
+    while shared.status == Status.STARTING or int(shared.ctl[HEAD]) < 0:
+        if shared.status == Status.ERROR or proc.poll() is not None:
+            raise RuntimeError(f"stepper failed to start (exit code {proc.poll()}); see its message above")
+        if time.monotonic() > end:
+            raise TimeoutError(f"stepper not ready after {timeout_s} s")
+        time.sleep(0.005)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="hsv_rom_sim stepping process (started by sim_node)")
+    ap.add_argument("--stdin", action="store_true", help="read the JSON config from stdin")
+    ap.add_argument("--config", help="JSON config file")
+    a = ap.parse_args(argv)
+    if a.stdin:
+        raw = sys.stdin.read()
+    elif a.config:
+        with open(a.config) as fh:
+            raw = fh.read()
+    else:
+        ap.error("need --stdin or --config")
+    cfg = StepperConfig(**json.loads(raw))
+    return run_stepper(cfg)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
