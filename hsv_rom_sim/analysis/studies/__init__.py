@@ -1,0 +1,12 @@
+"""Paper-reproduction studies (Klock & Cesnik 2017, sections III.B-E; issue #5).
+
+Plain numpy/scipy/matplotlib, no ROS. Each study returns a JSON-able dict and has plot
+functions that take that dict, so a report can be rebuilt from the JSON alone:
+
+* :mod:`.stability`   - chain stability boundary (Figures 6-7, eq. 15);
+* :mod:`.maneuver`    - the 1-degree top-hat pitch manoeuvre, ROM vs reference plant (Figures 8-11,
+  eq. 16, wall times and speedups);
+* :mod:`.truncation`  - retained bases r = 1..rank (Figures 12-14);
+* :mod:`.compression` - coefficient-column compression tolerance sweep (Figure 16);
+* :mod:`.paper_report` - runs them (``--quick`` / ``--full``) and writes JSON, PNGs and markdown.
+"""
