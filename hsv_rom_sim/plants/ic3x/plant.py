@@ -20,7 +20,6 @@ x and y enter no rate (flat Earth); z enters only through the atmosphere at h0 -
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any, Mapping
 
 import numpy as np
@@ -137,7 +136,7 @@ class IC3XPlant(Plant):
             self.thrust_n = 0.0
             res = solve_trim(self, speed_mps=self.trim_speed_mps, free_thrust=True)
             self.thrust_n = res.thrust_n
-            self._trim_cache = replace(res, residual=res.residual)
+            self._trim_cache = res
         else:
             self.thrust_n = float(thrust_n)
 
@@ -240,9 +239,15 @@ class IC3XPlant(Plant):
 
     # --- trim --------------------------------------------------------------------------------
     def trim(self, speed_mps: float | None = None):
-        """Steady wings-level trim at ``speed_mps`` (default the construction speed) and h0."""
+        """Steady wings-level level-flight trim at h0 (a :class:`TrimResult`).
+
+        Without ``speed_mps``: the trim of this plant with its own thrust (the construction trim
+        when the thrust came from it; otherwise Newton frees the speed). With ``speed_mps``:
+        the free-thrust trim at that speed; its ``thrust_n`` is the thrust a plant needs there.
+        """
         from .trim import solve_trim
-        spd = self.trim_speed_mps if speed_mps is None else float(speed_mps)
-        if self._trim_cache is not None and spd == self.trim_speed_mps:
+        if speed_mps is None:
+            if self._trim_cache is None:
+                self._trim_cache = solve_trim(self, free_thrust=False)
             return self._trim_cache
-        return solve_trim(self, speed_mps=spd, free_thrust=True)
+        return solve_trim(self, speed_mps=float(speed_mps), free_thrust=True)

@@ -1,0 +1,109 @@
+"""IC3X-like plant benchmark (issue #3): evaluation cost, Jacobian throughput, mesh convergence.
+
+    python benchmarks/plant.py --json out.json [--repeats 7] [--jac-points 200] [--no-convergence]
+
+plant_eval_us: one state (N = 1) through ``plant.f``, median of repeats of 200 calls.
+plant_batch_points_per_s: a batch of 1,000 box points in one call. jacobian_points_per_s:
+complex-step A and B (20 complex evaluations per point) for --jac-points box points in one
+batched call. panels: the default mesh. The convergence table evaluates every mesh level at
+the finest mesh's trim state (hsv_rom_sim/plants/ic3x/convergence.py). The trim and the
+manoeuvre envelope (RK4 at 1 ms) are reported for the ROM engineer. Timings are medians of
+``--repeats`` on a noisy shared machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hsv_rom_sim.plants.ic3x import IC3XPlant, pitch_maneuver  # noqa: E402
+from hsv_rom_sim.plants.ic3x.convergence import mesh_convergence  # noqa: E402
+from hsv_rom_sim.sampling.complex_step import complex_step_jacobians  # noqa: E402
+
+
+def median_s(fn, calls: int, repeats: int) -> float:
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        ts.append((time.perf_counter() - t) / calls)
+    return float(np.median(ts))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json")
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--jac-points", type=int, default=200)
+    ap.add_argument("--no-convergence", action="store_true")
+    args = ap.parse_args()
+
+    plant = IC3XPlant()
+    tr = plant.trim()
+    box = plant.default_box()
+    Z = box.from_unit01(np.random.default_rng(0).random((1000, box.dim)))
+    X, U = Z[:, :16], Z[:, 16:]
+    x0, u0 = tr.x0[None], tr.u0[None]
+
+    eval_s = median_s(lambda: plant.f(x0, u0), 200, args.repeats)
+    batch_s = median_s(lambda: plant.f(X, U), 1, args.repeats)
+    nj = args.jac_points
+    jac_s = median_s(lambda: complex_step_jacobians(plant, X[:nj], U[:nj]), 1, max(3, args.repeats // 2))
+
+    t = time.perf_counter()
+    man = pitch_maneuver(plant, tr, dt=1e-3, t_end=3.0)
+    man_s = time.perf_counter() - t
+    Xm = man.X
+    env = {n: {"min": float(Xm[:, i].min()), "max": float(Xm[:, i].max()), "trim": float(tr.x0[i])}
+           for i, n in enumerate(plant.state_names)}
+    inside = bool(np.all(box.contains(np.concatenate([man.X, man.U], axis=1))))
+
+    out = {
+        "plant": plant.spec(),
+        "panels": plant.n_panels,
+        "panel_counts": plant.mesh.counts(),
+        "plant_eval_us": eval_s * 1e6,
+        "plant_batch_points_per_s": 1000 / batch_s,
+        "jacobian_points_per_s": nj / jac_s,
+        "jacobian_points": nj,
+        "maneuver_rk4_1ms_s": man_s,
+        "trim": {**tr.to_dict(), "alpha_deg": tr.alpha_deg, "fin_deg": tr.fin_deg},
+        "maneuver_envelope": env,
+        "maneuver_inside_box": inside,
+        "machine": {"python": platform.python_version(), "numpy": np.__version__,
+                    "processor": platform.processor() or platform.machine()},
+    }
+    print(f"default mesh: {plant.n_panels} panels {plant.mesh.counts()}")
+    print(f"plant_eval_us            {out['plant_eval_us']:10.1f}   (one state)")
+    print(f"plant_batch_points_per_s {out['plant_batch_points_per_s']:10.0f}   (batch of 1,000)")
+    print(f"jacobian_points_per_s    {out['jacobian_points_per_s']:10.1f}   (complex step, {nj} points)")
+    print(f"manoeuvre RK4 1 ms       {man_s:10.2f} s   inside box: {inside}")
+    print(f"trim: alpha {tr.alpha_deg:.4f} deg, fins {tr.fin_deg:.4f} deg, thrust {tr.thrust_n:.2f} N, "
+          f"residual {tr.residual:.1e}")
+    deg = {"p", "q", "r", "phi", "theta", "psi"}
+    for n in ("u", "w", "q", "theta", "z", "eta2", "eta2dot"):
+        e = env[n]
+        k = 180 / np.pi if n in deg else 1.0
+        print(f"  {n:8s} trim {e['trim'] * k:11.5g}  min {e['min'] * k:11.5g}  max {e['max'] * k:11.5g}"
+              f"{'  (deg, deg/s)' if n in deg else ''}")
+    if not args.no_convergence:
+        study = mesh_convergence(timing_repeats=max(20, 10 * args.repeats))
+        out["convergence"] = study.to_dict()
+        print("mesh convergence (trim loads vs the finest mesh):")
+        print(study.table())
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
