@@ -45,14 +45,18 @@ def test_batch_equals_single_rows(plant):
 
 
 def test_complex_step_matches_central_differences(plant):
-    """20 random box points: per column of [A B], |A_cs - A_cd| <= 1e-5 max|A_cs| above noise."""
+    """20 random box points: per column of [A B], |A_cs - A_cd| <= 1e-5 max|A_cs| above noise.
+
+    The central-difference step is 1e-4 max(1, |z_k|): with the default eps^(1/3) the z column
+    (through the atmosphere, ~1/7 km) sees ~5e-6 of round-off from the large x' row."""
     X, U = _box_points(plant, 20, 3)
     A, B = complex_step_jacobians(plant, X, U)
-    Ac, Bc = central_difference_jacobians(plant, X, U)
+    rel = 1e-4
+    Ac, Bc = central_difference_jacobians(plant, X, U, rel_step=rel)
     J = np.concatenate([A, B], axis=2)
     Jc = np.concatenate([Ac, Bc], axis=2)
     Z = np.concatenate([X, U], axis=1)
-    h = np.finfo(float).eps ** (1 / 3) * np.maximum(1.0, np.abs(Z))        # the CD steps
+    h = rel * np.maximum(1.0, np.abs(Z))                                   # the CD steps
     fmax = np.max(np.abs(plant.f(X, U)), axis=1)                            # (N,)
     noise = np.finfo(float).eps * fmax[:, None] / h                         # (N, w)
     scale = np.max(np.abs(J), axis=1)                                       # (N, w) column maxima
