@@ -12,7 +12,7 @@ import numpy as np
 from ...rom.svd_rom import RomModel, compress
 
 __all__ = ["jsonable", "timed", "interleaved_medians", "model_variant", "compressed_model",
-           "figure", "save_figure", "fmt"]
+           "figure", "save_figure", "check_figure", "fmt"]
 
 
 def jsonable(obj: Any) -> Any:
@@ -98,8 +98,30 @@ def figure(nrows: int = 1, ncols: int = 1, **kw: Any):
     return plt.subplots(nrows, ncols, **kw)
 
 
+def check_figure(fig: Any) -> None:
+    """Raise ValueError unless every axes with data has x and y labels with a unit in [...],
+    a legend, and the axes or the figure has a title."""
+    sup = fig._suptitle.get_text() if getattr(fig, "_suptitle", None) is not None else ""
+    for ax in fig.get_axes():
+        if not (ax.lines or ax.collections or ax.patches or ax.images):
+            continue
+        for what, lab in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
+            if not lab or "[" not in lab or "]" not in lab:
+                raise ValueError(f"plot: {what} axis label {lab!r} needs a unit in [...]")
+        if ax.get_legend() is None:
+            raise ValueError(f"plot: axes {ax.get_title()!r} has no legend")
+        if not (ax.get_title() or sup):
+            raise ValueError("plot: no title on the axes or the figure")
+
+
 def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> str:
+    """Check the figure (:func:`check_figure`), write it, close it; returns the path."""
     import matplotlib.pyplot as plt
+    try:
+        check_figure(fig)
+    except ValueError:
+        plt.close(fig)
+        raise
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi)

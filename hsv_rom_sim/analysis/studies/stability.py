@@ -84,10 +84,10 @@ class StabilityConfig:
     seed: int = 0
     n_test: int = 16
     max_masses: int = 100
-    max_terms: int = 12_000
-    max_fit_flops: float = 2.0e12
+    max_terms: int = 10_000
+    max_fit_flops: float = 2.5e12
     max_sample_entries: float = 4.0e7
-    max_rate_flops: float = 1.0e6
+    max_rate_flops: float = 2.0e6
 
     def __post_init__(self) -> None:
         self.spring_orders = tuple(int(p) for p in self.spring_orders)
@@ -138,7 +138,7 @@ def fit_flops(n_masses: int, spring_order: int, form: str, m: int) -> float:
     return float(T * T * m + T ** 3 / 3 + T * q * m + q * m * min(q, m))
 
 
-def exact_limit(m: int, spring_order: int, form: str, n_max: int = 10_000) -> int:
+def exact_limit(m: int, spring_order: int, form: str, n_max: int = 1_000_000) -> int:
     """Largest n with T(n) <= m: where the fit stops being determined by the samples."""
     n = 0
     while n < n_max and n_terms_for(n + 1, spring_order, form) <= m:
@@ -335,7 +335,7 @@ class StabilityStudy:
             n_b, censored = search_boundary(lambda n: self.evaluate(p, form, m, n).stable, prev, cap)
             n_eval = len(self.cases) - before
             prev = max(n_b, 1)
-            exact = exact_limit(m, p, form, c.max_masses * 4)
+            exact = exact_limit(m, p, form)
             pts.append({"m": m, "n_masses": n_b, "n_states": 2 * n_b, "censored": censored,
                         "cap_masses": cap, "exact_limit_masses": exact,
                         "n_terms_at_boundary": n_terms_for(n_b, p, form) if n_b else 0,
