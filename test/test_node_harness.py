@@ -72,6 +72,7 @@ class Listener:
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                               reliability=ReliabilityPolicy.RELIABLE)
         self.got: dict[str, list] = {}
+        self._clients: dict[str, Any] = {}
         self.lock = threading.Lock()
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -106,9 +107,11 @@ class Listener:
             time.sleep(0.01)
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
-        cli = self.node.create_client(srv_type, name)
-        if not cli.wait_for_service(timeout_sec=timeout):
-            raise TimeoutError(f"service {name} not available")
+        cli = self._clients.get(name)
+        if cli is None:
+            cli = self._clients[name] = self.node.create_client(srv_type, name)
+            if not cli.wait_for_service(timeout_sec=timeout):
+                raise TimeoutError(f"service {name} not available")
         fut = cli.call_async(request)
         end = time.monotonic() + timeout
         while not fut.done():

@@ -592,7 +592,10 @@ def _make_node_class():
                 now = time.time_ns()
                 rec = info.get("received_timestamp", now) if isinstance(info, dict) else now
                 src = info.get("source_timestamp", rec) if isinstance(info, dict) else rec
-                self.recorder.put(topic, serialize_message(msg), int(rec) or now, int(src) or now)
+                data = serialize_message(msg)
+                if isinstance(msg, JointState):
+                    data = data[:joint_state_cdr_size(msg)]
+                self.recorder.put(topic, data, int(rec) or now, int(src) or now)
 
         def _on_fin_cmd(self, msg: Any, info: Any = None) -> None:
             self._record_in(self.sub_cmd.topic_name, msg, info)
@@ -815,7 +818,8 @@ def _make_node_class():
                                f"; state held at t = {self._last_t:.6f} s")
                 return res
             res.success = True
-            res.message = f"t = {self._last_t:.9f} s"
+            res.message = (f"t = {self._last_t:.9f} s, commands accepted {self._counts['accepted']}, "
+                           f"rejected {self._counts['rejected']}")
             return res
 
         # ---------------------------------------------------------------- diagnostics
