@@ -90,49 +90,65 @@ class Loads:
     Q: np.ndarray
 
 
-def _cross(a, b):
-    """Cross product of component tuples (each broadcastable)."""
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 class PanelAero:
     """Precomputed panel data and the batched load evaluation.
 
     ``psi`` (2, P, 3) modal displacement per unit eta at each panel and ``omega_modal``
     (2, P, 3) the section rotation per unit eta (mode 0 = lateral eta1, mode 1 = longitudinal eta2).
+    Everything linear in the state is folded into constant matrices, so a batch costs a few
+    matrix products plus the pressure laws on (N, P) arrays.
     """
 
     def __init__(self, mesh: PanelMesh, psi: np.ndarray, omega_modal: np.ndarray) -> None:
         self.mesh = mesh
         body = mesh.kind != KIND_FIN
-        self.ib = np.flatnonzero(body)
-        self.if_ = np.flatnonzero(~body)
-        kb = mesh.kind[self.ib]
-        self.nose_mask = kb == KIND_NOSE
-        self.body_mask = kb == KIND_BODY
-        self.base_mask = kb == KIND_BASE
-        # body panels: fixed r, n; precomputed bending corrections Omega_i x n
-        self.rb = tuple(mesh.r[self.ib, c] for c in range(3))
-        self.nb = tuple(mesh.n[self.ib, c] for c in range(3))
-        self.Ab = mesh.area[self.ib]
-        self.psib = psi[:, self.ib, :]
-        self.dnb = np.stack([np.cross(omega_modal[i, self.ib], mesh.n[self.ib]) for i in range(2)])
-        # r x n and r x (Omega_i x n) for the moment of body panels
-        self.rxnb = np.cross(mesh.r[self.ib], mesh.n[self.ib])
-        self.rxdnb = np.stack([np.cross(mesh.r[self.ib], self.dnb[i]) for i in range(2)])
-        # fin panels: Rodrigues pieces about each fin's hinge axis k
+        ib = np.flatnonzero(body)
+        kb = mesh.kind[ib]
+        n_nose = int(np.sum(kb == KIND_NOSE))
+        if not (np.all(kb[:n_nose] == KIND_NOSE) and np.all(kb[n_nose:-1] == KIND_BODY)
+                and kb[-1] == KIND_BASE):
+            raise ValueError("mesh: body panels must be ordered nose, body, base (one base panel)")
+        self.ib, self.if_ = ib, np.flatnonzero(~body)
+        self.n_nose = n_nose
+        Pb = ib.size
+        r, n0 = mesh.r[ib], mesh.n[ib]                                   # (Pb, 3)
+        dn = np.stack([np.cross(omega_modal[i, ib], n0) for i in range(2)])   # (2, Pb, 3)
+        psb = psi[:, ib, :]
+        self.Ab = mesh.area[ib]
+        # normals n = n0 + eta_1 dn_1 + eta_2 dn_2, as (3, Pb) blocks
+        self.n0b = n0.T.copy()
+        self.dnb = dn.transpose(0, 2, 1).reshape(2, 3 * Pb).copy()
+        # motion-induced velocity [omega, eta'] (N, 5) @ Kb -> (N, 3 Pb): omega x r + psi eta'
+        K = np.zeros((5, 3, Pb))
+        for j, e in enumerate(np.eye(3)):
+            K[j] = np.cross(e, r).T
+        K[3], K[4] = psb[0].T, psb[1].T
+        self.Kb = K.reshape(5, 3 * Pb)
+        # reductions: with f_k = -q Cp_k A_k, F = sum f n, M = sum f r x n, Q_i = sum f n . psi_i,
+        # and n linear in eta: columns for the constant part and for eta_1, eta_2 parts
+        cols = []
+        for nn in (n0, dn[0], dn[1]):
+            cols += [nn, np.cross(r, nn), np.stack([np.sum(nn * psb[0], 1), np.sum(nn * psb[1], 1)], 1)]
+        self.Gb = np.concatenate(cols, axis=1)                              # (Pb, 24)
+        # fin panels: Rodrigues pieces about each fin's hinge axis k, as (3, Pf) blocks
         f = self.if_
-        k = mesh.fin_axis[mesh.fin[f]]                     # (Pf, 3)
+        k = mesh.fin_axis[mesh.fin[f]]
         self.fin_of = mesh.fin[f]
         self.fin_sign = mesh.fin_sign
-        n0 = mesh.n[f]
+        nf0 = mesh.n[f]
         d0 = mesh.r[f] - mesh.hinge
-        self.fn = (n0, np.cross(k, n0), k * np.sum(k * n0, axis=1, keepdims=True))
+        self.fn = (nf0, np.cross(k, nf0), k * np.sum(k * nf0, axis=1, keepdims=True))
         self.fd = (d0, np.cross(k, d0), k * np.sum(k * d0, axis=1, keepdims=True))
+        self.fnT = tuple(a.T.copy() for a in self.fn)
+        self.fdT = tuple(a.T.copy() for a in self.fd)
         self.hinge = mesh.hinge
         self.Af = mesh.area[f]
         self.psif = psi[:, f, :]
-        self.omf = omega_modal[:, f, :]
+        self.psifT = psi[:, f, :].transpose(0, 2, 1).copy()                 # (2, 3, Pf)
+        om_f = omega_modal[:, f, :]
+        if not np.allclose(om_f, om_f[:, :1, :], rtol=0, atol=1e-15):
+            raise ValueError("mesh: fin panels must all move with one (hinge) section")
+        self.omf = om_f[:, 0, :]                                            # (2, 3)
 
     @property
     def n_panels(self) -> int:
@@ -142,77 +158,61 @@ class PanelAero:
         """Loads for body velocity Vb (N, 3) [m/s], rates om (N, 3) [rad/s], modal amplitudes
         eta, eta' (N, 2), fin deflections delta (N, 4) [rad], ambient rho, a (N,); real or complex."""
         N = Vb.shape[0]
-        V2 = Vb[:, 0] ** 2 + Vb[:, 1] ** 2 + Vb[:, 2] ** 2
+        V2 = np.sum(Vb * Vb, axis=1)
         Vm = np.sqrt(V2)
         Mach = Vm / a
-        qd = 0.5 * rho * V2
-        col = lambda v: v[:, None]                          # noqa: E731
-        u, v, w = (col(Vb[:, c]) for c in range(3))
-        p, q, r = (col(om[:, c]) for c in range(3))
-        e1, e2 = col(eta[:, 0]), col(eta[:, 1])
-        e1d, e2d = col(etad[:, 0]), col(etad[:, 1])
-        M_ = col(Mach)
+        M_ = Mach[:, None]
+        M2 = M_ * M_
+        qd = (0.5 * rho * V2)[:, None]
 
         # ---------------- body, nose and base -------------------------------------------
-        nx = self.nb[0] + e1 * self.dnb[0, :, 0] + e2 * self.dnb[1, :, 0]
-        ny = self.nb[1] + e1 * self.dnb[0, :, 1] + e2 * self.dnb[1, :, 1]
-        nz = self.nb[2] + e1 * self.dnb[0, :, 2] + e2 * self.dnb[1, :, 2]
-        rx, ry, rz = self.rb
-        vx = u + (q * rz - r * ry) + e1d * self.psib[0, :, 0] + e2d * self.psib[1, :, 0]
-        vy = v + (r * rx - p * rz) + e1d * self.psib[0, :, 1] + e2d * self.psib[1, :, 1]
-        vz = w + (p * ry - q * rx) + e1d * self.psib[0, :, 2] + e2d * self.psib[1, :, 2]
-        s = (vx * nx + vy * ny + vz * nz) / np.sqrt(vx * vx + vy * vy + vz * vz)
-        zero = 0.0 * s
-        windward = s.real > 0
-        cp_nose = col(cp_max_newtonian(Mach)) * s * s
-        cp_body = cp_tangent_cone(s, M_)
-        cp = np.where(self.nose_mask, cp_nose, np.where(self.base_mask, -1.0 / (M_ * M_) + zero, cp_body))
-        cp = np.where(windward | self.base_mask, cp, zero)
-        fb = -col(qd) * cp * self.Ab                              # (N, Pb): F_k = fb n_k
-        Fx = np.sum(fb * nx, axis=1)
-        Fy = np.sum(fb * ny, axis=1)
-        Fz = np.sum(fb * nz, axis=1)
-        Mx = fb @ self.rxnb[:, 0] + (fb * e1) @ self.rxdnb[0, :, 0] + (fb * e2) @ self.rxdnb[1, :, 0]
-        My = fb @ self.rxnb[:, 1] + (fb * e1) @ self.rxdnb[0, :, 1] + (fb * e2) @ self.rxdnb[1, :, 1]
-        Mz = fb @ self.rxnb[:, 2] + (fb * e1) @ self.rxdnb[0, :, 2] + (fb * e2) @ self.rxdnb[1, :, 2]
-        Q = [np.sum(fb * (nx * self.psib[i, :, 0] + ny * self.psib[i, :, 1] + nz * self.psib[i, :, 2]),
-                    axis=1) for i in range(2)]
+        # component views (N, Pb) of contiguous (N, 3 Pb) products keep every ufunc unit-stride
+        Pb = self.Ab.size
+        n = (self.n0b.reshape(1, -1) + eta @ self.dnb).reshape(N, 3, Pb)
+        v = (np.concatenate([om, etad], axis=1) @ self.Kb).reshape(N, 3, Pb)
+        vx, vy, vz = v[:, 0] + Vb[:, 0:1], v[:, 1] + Vb[:, 1:2], v[:, 2] + Vb[:, 2:3]
+        s = (vx * n[:, 0] + vy * n[:, 1] + vz * n[:, 2]) / np.sqrt(vx * vx + vy * vy + vz * vz)
+        k = self.n_nose
+        sn, sb = s[:, :k], s[:, k:-1]
+        cp = np.concatenate([cp_max_newtonian(M_) * sn * sn, cp_tangent_cone(sb, M_),
+                             -1.0 / M2], axis=1)
+        keep = s.real > 0
+        keep[:, -1] = True                                                   # base: always loaded
+        fb = np.where(keep, -qd * cp * self.Ab, 0.0 * s)                   # (N, Pb)
+        R = fb @ self.Gb                                                     # (N, 24)
+        e1, e2 = eta[:, 0:1], eta[:, 1:2]
+        R = R[:, 0:8] + e1 * R[:, 8:16] + e2 * R[:, 16:24]
+        F, Mo, Q = R[:, 0:3], R[:, 3:6], R[:, 6:8]
 
         # ---------------- fins -----------------------------------------------------------
-        th = delta * self.fin_sign                                  # physical rotation about e_r
-        th = th[:, self.fin_of]                                     # (N, Pf)
-        c, sn = np.cos(th), np.sin(th)
+        th = (delta * self.fin_sign)[:, self.fin_of]                        # (N, Pf)
+        c, sn_ = np.cos(th), np.sin(th)
         omc = 1.0 - c
-        n0, kxn, kkn = self.fn
-        d0, kxd, kkd = self.fd
-        fnx = [c * n0[:, j] + sn * kxn[:, j] + omc * kkn[:, j] for j in range(3)]
-        frx = [self.hinge[j] + c * d0[:, j] + sn * kxd[:, j] + omc * kkd[:, j] for j in range(3)]
-        Om = [e1 * self.omf[0, :, j] + e2 * self.omf[1, :, j] for j in range(3)]
-        dn = _cross(Om, fnx)
-        fnx = [fnx[j] + dn[j] for j in range(3)]
+        n0, kxn, kkn = self.fnT
+        d0, kxd, kkd = self.fdT
+        nf = [c * n0[j] + sn_ * kxn[j] + omc * kkn[j] for j in range(3)]
+        rf = [self.hinge[j] + c * d0[j] + sn_ * kxd[j] + omc * kkd[j] for j in range(3)]
+        Om = eta @ self.omf                                                  # (N, 3) bending rotation
+        ox, oy, oz = Om[:, 0:1], Om[:, 1:2], Om[:, 2:3]
+        nf = [nf[0] + (oy * nf[2] - oz * nf[1]), nf[1] + (oz * nf[0] - ox * nf[2]),
+              nf[2] + (ox * nf[1] - oy * nf[0])]
         # steady inclination from the translational velocity
-        s0 = (u * fnx[0] + v * fnx[1] + w * fnx[2]) / col(Vm)
-        cp_c = cp_tangent_wedge(s0, M_)
-        cp_e = cp_prandtl_meyer(-np.arcsin(s0), M_)
-        cp_s = np.where(s0.real > 0, cp_c, cp_e)
+        s0 = (Vb[:, 0:1] * nf[0] + Vb[:, 1:2] * nf[1] + Vb[:, 2:3] * nf[2]) / Vm[:, None]
+        cp_s = np.where(s0.real > 0, cp_tangent_wedge(s0, M_), cp_prandtl_meyer(-np.arcsin(s0), M_))
         # motion-induced normal velocity: rotation and elastic velocity
-        rot = _cross((p, q, r), frx)
-        wu = sum((rot[j] + e1d * self.psif[0, :, j] + e2d * self.psif[1, :, j]) * fnx[j] for j in range(3))
-        pl_ratio = 1.0 + 0.5 * _G * M_ * M_ * cp_s                  # p_l / p_inf
-        al = col(a) * pl_ratio ** ((_G - 1) / (2 * _G))
+        p_, q_, r_ = om[:, 0:1], om[:, 1:2], om[:, 2:3]
+        el = [etad[:, 0:1] * self.psifT[0, j] + etad[:, 1:2] * self.psifT[1, j] for j in range(3)]
+        wu = ((q_ * rf[2] - r_ * rf[1] + el[0]) * nf[0] + (r_ * rf[0] - p_ * rf[2] + el[1]) * nf[1]
+              + (p_ * rf[1] - q_ * rf[0] + el[2]) * nf[2])
+        pl_ratio = 1.0 + 0.5 * _G * M2 * cp_s                               # p_l / p_inf
+        al = a[:, None] * pl_ratio ** ((_G - 1) / (2 * _G))
         mu = wu / al
-        dcp = pl_ratio * (2.0 / (M_ * M_)) * (mu + (_G + 1) / 4 * mu * mu + (_G + 1) / 12 * mu ** 3)
-        ff = -col(qd) * (cp_s + dcp) * self.Af
-        Ffx = [ff * fnx[j] for j in range(3)]
-        Fx = Fx + np.sum(Ffx[0], axis=1)
-        Fy = Fy + np.sum(Ffx[1], axis=1)
-        Fz = Fz + np.sum(Ffx[2], axis=1)
-        mom = _cross(frx, Ffx)
-        Mx = Mx + np.sum(mom[0], axis=1)
-        My = My + np.sum(mom[1], axis=1)
-        Mz = Mz + np.sum(mom[2], axis=1)
-        for i in range(2):
-            Q[i] = Q[i] + np.sum(sum(Ffx[j] * self.psif[i, :, j] for j in range(3)), axis=1)
-        F = np.stack([Fx, Fy, Fz], axis=1)
-        Mo = np.stack([Mx, My, Mz], axis=1)
-        return Loads(F=F, M=Mo, Q=np.stack(Q, axis=1))
+        dcp = pl_ratio * (2.0 / M2) * (mu + (_G + 1) / 4 * mu * mu + (_G + 1) / 12 * mu ** 3)
+        ff = -qd * (cp_s + dcp) * self.Af                                   # (N, Pf)
+        fx, fy, fz = ff * nf[0], ff * nf[1], ff * nf[2]
+        F = F + np.stack([fx.sum(1), fy.sum(1), fz.sum(1)], axis=1)
+        Mo = Mo + np.stack([(rf[1] * fz - rf[2] * fy).sum(1), (rf[2] * fx - rf[0] * fz).sum(1),
+                            (rf[0] * fy - rf[1] * fx).sum(1)], axis=1)
+        Q = Q + np.stack([(fx * self.psifT[i, 0] + fy * self.psifT[i, 1] + fz * self.psifT[i, 2]).sum(1)
+                          for i in range(2)], axis=1)
+        return Loads(F=F, M=Mo, Q=Q)
