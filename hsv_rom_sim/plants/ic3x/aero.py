@@ -198,7 +198,9 @@ class PanelAero:
               nf[2] + (ox * nf[1] - oy * nf[0])]
         # steady inclination from the translational velocity
         s0 = (Vb[:, 0:1] * nf[0] + Vb[:, 1:2] * nf[1] + Vb[:, 2:3] * nf[2]) / Vm[:, None]
-        cp_s = np.where(s0.real > 0, cp_tangent_wedge(s0, M_), cp_prandtl_meyer(-np.arcsin(s0), M_))
+        comp = s0.real > 0
+        turn = np.where(comp, 0.0 * s0, -np.arcsin(s0))       # PM only sees expansion turns
+        cp_s = np.where(comp, cp_tangent_wedge(s0, M_), cp_prandtl_meyer(turn, M_))
         # motion-induced normal velocity: rotation and elastic velocity
         p_, q_, r_ = om[:, 0:1], om[:, 1:2], om[:, 2:3]
         el = [etad[:, 0:1] * self.psifT[0, j] + etad[:, 1:2] * self.psifT[1, j] for j in range(3)]
