@@ -414,6 +414,8 @@ def run_stepper(cfg: StepperConfig) -> int:
         accepted = st in (StepStatus.OK, StepStatus.OUTSIDE, StepStatus.STOPPED)
         if accepted:
             write(int(st), step_ns * 1e-3, late_ns * 1e-3, cseq, cmd)
+        elif d:                     # held: show the variables the rejected step would have left
+            envv[0, :d] = sim.env_status
         if log is not None:
             if log_n == log.shape[0]:
                 log = np.concatenate([log, np.empty_like(log)])

@@ -1,0 +1,173 @@
+"""The stepping process alone (no ROS): lockstep, pacing, catch-up after a stall, missed steps."""
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from hsv_rom_sim.plants.chain import SpringMassChain
+from hsv_rom_sim.ros import stepper as S
+from hsv_rom_sim.sim.actuator import FinActuator
+from hsv_rom_sim.sim.dynamics import PlantDynamics
+from hsv_rom_sim.sim.envelope import Envelope
+from hsv_rom_sim.sim.integrators import simulate_rk4
+
+PLANT = SpringMassChain(n_masses=3, order=3)
+DYN = PlantDynamics(PLANT)
+ENV = Envelope(DYN.box, DYN.state_names, DYN.input_names)
+X0 = np.zeros(6)
+X0[2] = 0.4
+
+
+def _start(dt=0.002, rtf=1.0, paused=True, catch=250, actuator=None, policy="warn", x0=X0, log="",
+           ring=2048):
+    lay = S.Layout(n=6, m=1, d=ENV.dim, ring_size=ring)
+    sh = S.SharedSim(lay)
+    sh.write_command([0.0])
+    cfg = S.StepperConfig(shm_name=sh.name, layout=dict(n=6, m=1, d=ENV.dim, ring_size=ring),
+                          dynamics={"kind": "plant", "plant": PLANT.spec()}, dt=dt, real_time_factor=rtf,
+                          x0=list(x0), fins0=[0.0], actuator=(actuator or FinActuator()).to_dict(),
+                          envelope_policy=policy, max_catchup_steps=catch, start_paused=paused,
+                          timing_log=log)
+    proc = S.start_stepper(cfg)
+    S.wait_ready(sh, proc, timeout_s=60)
+    return sh, proc
+
+
+def _stop(sh, proc):
+    try:
+        if proc.poll() is None:
+            sh.request(S.Op.EXIT)
+        proc.wait(10)
+    finally:
+        sh.close()
+
+
+def test_lockstep_is_bit_identical_to_offline():
+    act = FinActuator(position_limit_rad=0.8, rate_limit_rad_s=50.0, time_constant_s=0.01)
+    sh, proc = _start(actuator=act)
+    try:
+        cmds = np.random.default_rng(3).uniform(-1, 1, (60, 1))
+        for c in cmds:
+            sh.write_command(c)
+            assert sh.request(S.Op.STEP) == 0
+        rows = sh.drain()
+        assert rows.shape[0] == 61 and rows[0, S.C_K] == 0
+        tr = simulate_rk4(DYN, X0, cmds, 0.002, n_steps=60, fins0=[0.0], actuator=act)
+        c = sh.layout.cols
+        np.testing.assert_array_equal(rows[:, c["x"]], tr.x)
+        np.testing.assert_array_equal(rows[:, c["fins"]], tr.fins)
+        np.testing.assert_array_equal(rows[1:, c["cmd"]], cmds)
+        np.testing.assert_array_equal(rows[:, S.C_T], np.arange(61) * 0.002)
+        np.testing.assert_array_equal(rows[1:, S.C_CMDSEQ], np.arange(2, 62))
+        # reset: back to x0 at k = 0, new epoch, still paused
+        sh.request(S.Op.RESET, 1)
+        r = sh.drain()
+        assert r.shape[0] == 1 and r[0, S.C_K] == 0 and r[0, S.C_EPOCH] == 1
+        np.testing.assert_array_equal(r[0, c["x"]], X0)
+        assert sh.status == S.Status.PAUSED
+        assert sh.request(S.Op.RESUME) == 0 and sh.status == S.Status.RUNNING
+        assert sh.request(S.Op.STEP) == -1              # not paused: refused
+    finally:
+        _stop(sh, proc)
+
+
+def test_real_time_pacing_and_catch_up_after_a_stall():
+    sh, proc = _start(paused=False)
+    try:
+        time.sleep(0.6)
+        os.kill(proc.pid, signal.SIGSTOP)            # a host pause of ~150 ms
+        time.sleep(0.15)
+        os.kill(proc.pid, signal.SIGCONT)
+        time.sleep(0.6)
+        c = sh.counters()
+        rows = sh.drain()
+        t_sim = rows[-1, S.C_T]
+        wall = (time.perf_counter_ns() - int(sh.ctl[S.RUN_START_NS])) * 1e-9
+        assert c["missed_steps"] == 0
+        assert c["overruns"] >= 40, c                # the stall left ~75 steps late
+        # sim time follows the wall clock again after the catch-up (within a few host hiccups)
+        assert abs(t_sim - wall) < 0.06, (t_sim, wall)
+        late = rows[1:, S.C_LATE_US]
+        assert late.max() > 100_000                  # the first step after the stall
+        assert np.median(late) < 1000
+    finally:
+        _stop(sh, proc)
+
+
+def test_a_stall_beyond_the_catch_up_bound_misses_steps():
+    sh, proc = _start(paused=False, catch=10)
+    try:
+        time.sleep(0.3)
+        os.kill(proc.pid, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(proc.pid, signal.SIGCONT)
+        time.sleep(0.3)
+        c = sh.counters()
+        # 0.3 s = 150 steps behind, 10 caught up, the rest missed (minus scheduler slack)
+        assert 100 <= c["missed_steps"] <= 200, c
+        rows = sh.drain()
+        assert rows[-1, S.C_LATE_US] < 50_000
+    finally:
+        _stop(sh, proc)
+
+
+def test_as_fast_as_possible_and_timing_log(tmp_path):
+    log = tmp_path / "timing.npz"
+    sh, proc = _start(paused=False, rtf=0.0, log=str(log), ring=4096)
+    try:
+        time.sleep(0.5)
+    finally:
+        _stop(sh, proc)
+    d = np.load(log)
+    assert d["k"].size > 1000                         # far faster than 250 steps in 0.5 s wall
+    assert d["k"].size == int(d["final_k"])
+    assert float(d["real_time_factor"]) == 0.0 and np.all(d["step_us"] > 0)
+
+
+def test_envelope_hold_pauses_at_the_last_state_inside():
+    x0 = np.zeros(6)
+    x0[2] = 1.45                                       # last mass at the 1.5 m edge
+    sh, proc = _start(paused=False, policy="hold", x0=x0)
+    try:
+        sh.write_command([1.0])
+        end = time.monotonic() + 10
+        while sh.status != S.Status.HELD and time.monotonic() < end:
+            time.sleep(0.01)
+        assert sh.status == S.Status.HELD
+        rows = sh.drain()
+        st, steps = sh.envelope_status()
+        assert np.any(st != 0)
+        x = rows[-1, sh.layout.cols["x"]]
+        assert ENV.inside(x, rows[-1, sh.layout.cols["fins"]])
+        assert sh.request(S.Op.STEP) == 2              # StepStatus.HELD: still refused
+    finally:
+        _stop(sh, proc)
+
+
+def test_orphaned_stepper_exits():
+    """A stepper whose parent is gone (here: it is told its parent is pid 1) exits with code 3."""
+    import json
+    import subprocess
+    import sys
+    from dataclasses import asdict
+    lay = S.Layout(n=6, m=1, d=ENV.dim, ring_size=256)
+    sh = S.SharedSim(lay)
+    cfg = S.StepperConfig(shm_name=sh.name, layout=dict(n=6, m=1, d=ENV.dim, ring_size=256),
+                          dynamics={"kind": "plant", "plant": PLANT.spec()}, dt=0.002, x0=list(X0),
+                          fins0=[0.0], start_paused=True)
+    cfg.parent_pid = 1
+    p = subprocess.Popen([sys.executable, "-m", "hsv_rom_sim.ros.stepper", "--stdin"], stdin=subprocess.PIPE)
+    p.stdin.write(json.dumps(asdict(cfg)).encode())
+    p.stdin.close()
+    try:
+        assert p.wait(30) == 3
+    finally:
+        sh.close()
+
+
+def test_floor_loop():
+    f = S.floor_loop(1000.0, 0.3)
+    assert f["lateness_us"].size == 300 and f["missed_steps"] == 0
+    assert np.median(f["lateness_us"]) < 1000
