@@ -281,3 +281,14 @@ def test_cli_errors(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         analyze(["nosuch"])
     assert e.value.code == 2
+
+
+def test_csv_blocks_give_the_same_file(simbag, tmp_path):
+    from hsv_rom_sim.analysis.export import _csv, _table
+    run = load_run(simbag[0])
+    names, arrays = _table(run)
+    _csv(tmp_path / "a.csv", names, arrays)
+    _csv(tmp_path / "b.csv", names, arrays, block=7)
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    rows = (tmp_path / "a.csv").read_text().splitlines()
+    assert len(rows) == 301 and rows[0].startswith("t_ns,log_time_ns,t_s,u,v,w")

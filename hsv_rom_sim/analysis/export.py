@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ..util.progress import ProgressBar
 from .extract import Run
 
 __all__ = ["export_run"]
@@ -32,23 +33,29 @@ def _table(run: Run) -> tuple[list[str], list[np.ndarray]]:
     return names, arrays
 
 
-def _csv(path: Path, names: list[str], arrays: list[np.ndarray]) -> None:
+def _csv(path: Path, names: list[str], arrays: list[np.ndarray], block: int = 20000) -> None:
+    """Write columns as CSV in blocks of ``block`` rows (bounded memory; progress on a TTY)."""
     n = arrays[0].shape[0]
+    bar = ProgressBar("writing csv", n) if n > 5 * block else None
     with open(path, "w", encoding="utf-8", newline="") as f:
         f.write(",".join(names) + "\n")
-        if n == 0:
-            return
-        cols = []
-        for a in arrays:
-            if a.dtype.kind in "iu":
-                cols.append(a.astype(str))
-            else:
-                s = np.char.mod("%.17g", a)
-                s[np.isnan(a)] = ""
-                cols.append(s)
-        rows = np.stack(cols, axis=1)
-        f.write("\n".join(",".join(r) for r in rows))
-        f.write("\n")
+        for lo in range(0, n, block):
+            cols = []
+            for a in arrays:
+                seg = a[lo:lo + block]
+                if seg.dtype.kind in "iu":
+                    cols.append(seg.astype(str))
+                else:
+                    txt = np.char.mod("%.17g", seg)
+                    txt[np.isnan(seg)] = ""
+                    cols.append(txt)
+            rows = np.stack(cols, axis=1)
+            f.write("\n".join(",".join(r) for r in rows))
+            f.write("\n")
+            if bar is not None:
+                bar.update(min(lo + block, n))
+    if bar is not None:
+        bar.close()
 
 
 def export_run(run: Run, out_dir: str | Path, formats: tuple[str, ...] = ("csv", "npz")) -> dict[str, Any]:

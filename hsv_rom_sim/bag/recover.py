@@ -19,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from ..util.progress import ProgressBar
 from . import _mcap as M
 from .qos import parse_qos
 from .writer import BagWriter
@@ -186,8 +187,14 @@ def _recover_file(path: Path, writer: BagWriter, added: dict[str, str], totals: 
 
             for cid in sorted(res.channels):
                 ensure(cid)   # topics without surviving messages are still declared
-            for ref in res.chunks:
+            bar = ProgressBar(f"recovering {path.name}", len(res.chunks)) if len(res.chunks) > 200 else None
+            for i, ref in enumerate(res.chunks):
                 emit(M.chunk_messages(M.chunk_data(buf, ref)))
+                if bar is not None and i % 20 == 0:
+                    bar.update(i)
+            if bar is not None:
+                bar.update(len(res.chunks))
+                bar.close()
             emit([M.parse_message(buf, b, ln) for b, ln in res.loose_messages])
             if res.partial_chunk is not None and not finished:
                 pc = res.partial_chunk
