@@ -288,3 +288,21 @@ def test_diagnostics_and_empty_topic(tmp_path):
         assert t["/unused"].count == 0 and t["/unused"].qos[0]["durability"] == "transient_local"
         (m,) = list(r.messages())
         assert m.msg.status[0].values[0].value == "12.5"
+
+
+def test_enospc_at_open_is_a_clear_error(tmp_path):
+    """A writer whose very first write fails says so (errno, path) and leaves nothing open."""
+    import hsv_rom_sim.bag.writer as wm
+
+    def full(fd, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    class FullDisk(wm.BagWriter):
+        def _emit(self, data):
+            self._write = full
+            return super()._emit(data)
+
+    with pytest.raises(BagWriteError) as ei:
+        FullDisk(tmp_path / "b", flush_thread=False)
+    assert ei.value.errno == errno.ENOSPC and "No space" in str(ei.value)
+    assert ei.value.filename.endswith("b_0.mcap")

@@ -127,6 +127,7 @@ class BagWriter:
         self._start: int | None = None
         self._end: int | None = None
         self._write = os.write           # test seam for injected I/O errors
+        self._thread: threading.Thread | None = None
         self._reset_chunk()
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._offset = 0
@@ -136,10 +137,10 @@ class BagWriter:
             self._sync()
             self._fsync_dir()
         except BagWriteError:
+            self._closed = True
             os.close(self._fd)
             raise
         self._stop = threading.Event()
-        self._thread = None
         if flush_thread:
             self._thread = threading.Thread(target=BagWriter._flush_loop, name="bag-flush", daemon=True,
                                             args=(weakref.ref(self), self._stop,
