@@ -45,7 +45,9 @@ def _joint(k):
 
 
 def _write_bag(path, n=200, **kw):
+    """Three topics; the JointState ones are written as CDR bytes (kept in w.joint_bytes)."""
     with BagWriter(path, **kw) as w:
+        w.joint_bytes = []
         w.add_topic("/hsv/odom", Odometry, QoSProfile(depth=7, reliability=ReliabilityPolicy.BEST_EFFORT))
         w.add_topic("/hsv/fin_cmd", "std_msgs/msg/Float64MultiArray", {"depth": 1, "durability": "transient_local"})
         w.add_topic("/hsv/modal_states", "sensor_msgs/JointState")
@@ -53,7 +55,8 @@ def _write_bag(path, n=200, **kw):
             t = T0 + k * 10_000_000
             w.write("/hsv/odom", _odom(k), t, t - 1000)
             w.write("/hsv/fin_cmd", _fins(k), t + 1)
-            w.write("/hsv/modal_states", serialize_message(_joint(k)), t + 2)
+            w.joint_bytes.append(serialize_message(_joint(k)))
+            w.write("/hsv/modal_states", w.joint_bytes[-1], t + 2)
     return w
 
 
@@ -88,7 +91,8 @@ def test_layout_metadata_and_round_trip(tmp_path):
         fins = [m.msg for m in msgs if m.topic == "/hsv/fin_cmd"]
         assert all(f == _fins(k) for k, f in enumerate(fins))
         raw = list(r.raw_messages("/hsv/modal_states"))
-        assert all(m.msg == serialize_message(_joint(k)) for k, m in enumerate(raw))
+        # the bytes as written (rclpy leaves CDR padding bytes unset, so re-serialising differs)
+        assert [m.msg for m in raw] == w.joint_bytes
         sel = list(r.messages(["/hsv/odom"], start_ns=T0 + 50 * 10_000_000, end_ns=T0 + 60 * 10_000_000))
         assert [m.msg.header.stamp.nanosec // 10_000_000 for m in sel] == list(range(50, 60))
         with pytest.raises(KeyError, match="not in the bag"):
