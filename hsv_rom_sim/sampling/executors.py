@@ -44,34 +44,52 @@ def _call_in_worker(fn: Callable[..., Any], args: tuple) -> Any:
 class LocalExecutor:
     """Process pool of ``workers`` processes (0 or None: all cores).
 
-    The context (e.g. the plant) is pickled once per worker through the pool initializer.
-    At most ``2 * workers`` chunks are in flight, so memory stays bounded.
+    The context (e.g. the plant) is pickled once per worker through the pool initializer. The
+    pool is kept between runs with the same context (a training loop's successive LHS batches
+    reuse its warm workers); ``close()`` or the context manager ends it. At most
+    ``2 * workers`` chunks are in flight, so memory stays bounded.
     """
 
     def __init__(self, workers: int | None = None, start_method: str = "spawn") -> None:
-        if workers is not None and (not isinstance(workers, int) or workers < 0):
+        if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 0):
             raise ValueError(f"executor.workers: must be an integer >= 0 (0 = all cores), got {workers!r}")
         self.workers = workers or os.cpu_count() or 1
         if start_method not in mp.get_all_start_methods():
             raise ValueError(f"executor.start_method: must be one of {mp.get_all_start_methods()}, "
                              f"got {start_method!r}")
         self.start_method = start_method
+        self._pool: ProcessPoolExecutor | None = None
+        self._context_id: int | None = None
+
+    def _pool_for(self, context: Any) -> ProcessPoolExecutor:
+        if self._pool is not None and self._context_id != id(context):
+            self.close()
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context(self.start_method),
+                                             initializer=_init_worker, initargs=(context,))
+            self._context_id = id(context)
+        return self._pool
+
+    def warm(self, context: Any) -> None:
+        """Start every worker now (so a timed run measures sampling, not process start-up)."""
+        pool = self._pool_for(context)
+        for f in [pool.submit(os.getpid) for _ in range(4 * self.workers)]:
+            f.result()
 
     def run(self, fn, context, tasks):
         tasks = iter(tasks)
-        ctx = mp.get_context(self.start_method)
-        with ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(context,)) as pool:
-            pending: dict[Future, Any] = {}
+        pool = self._pool_for(context)
+        pending: dict[Future, Any] = {}
 
-            def submit_next() -> bool:
-                try:
-                    key, args = next(tasks)
-                except StopIteration:
-                    return False
-                pending[pool.submit(_call_in_worker, fn, args)] = key
-                return True
+        def submit_next() -> bool:
+            try:
+                key, args = next(tasks)
+            except StopIteration:
+                return False
+            pending[pool.submit(_call_in_worker, fn, args)] = key
+            return True
 
+        try:
             for _ in range(2 * self.workers):
                 if not submit_next():
                     break
@@ -81,6 +99,27 @@ class LocalExecutor:
                     key = pending.pop(fut)
                     yield key, fut.result()
                     submit_next()
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+            self._context_id = None
+
+    def __enter__(self) -> "LocalExecutor":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
 
 
 def make_executor(spec: Any = None) -> Executor:
