@@ -180,3 +180,36 @@ def test_bad_arguments_name_the_field():
         IC3XPlant(geometry={"fin_span_m": -1.0})
     with pytest.raises(ValueError, match="mesh.n_circ"):
         IC3XPlant(mesh={"n_circ": 12})
+
+
+def test_rates_are_quartic_smooth_over_the_box(plant):
+    """A total-degree-4 Legendre fit over a 7-variable sub-box (the ROM's basis) reaches
+    NRMSE <= 1e-4 on every rate that varies (the ROM needs 1e-3 over the full box)."""
+    from itertools import product
+
+    from numpy.polynomial import legendre
+    box = plant.default_box()
+    names = ["u", "w", "q", "theta", "z", "fin1", "fin3", "eta2dot"]
+    idx = [box.index(n) for n in names]
+    rng = np.random.default_rng(8)
+
+    def sample(n):
+        zu = np.zeros((n, box.dim))
+        zu[:, idx] = rng.uniform(-1, 1, (n, len(idx)))
+        Z = box.from_unit(zu)
+        return zu[:, idx], plant.f(Z[:, :16], Z[:, 16:])
+
+    terms = [c for c in product(range(5), repeat=len(idx)) if sum(c) <= 4]
+
+    def design(z):
+        V = [legendre.legvander(z[:, j], 4) for j in range(len(idx))]
+        return np.stack([np.prod([V[j][:, c[j]] for j in range(len(idx))], axis=0) for c in terms], 1)
+
+    ztr, ftr = sample(2500)
+    zte, fte = sample(800)
+    coef, *_ = np.linalg.lstsq(design(ztr), ftr, rcond=None)
+    err = design(zte) @ coef - fte
+    span = fte.max(0) - fte.min(0)
+    varies = span > 1e-9 * np.max(np.abs(fte), axis=0)
+    nrmse = np.sqrt(np.mean(err ** 2, 0))[varies] / span[varies]
+    assert np.max(nrmse) <= 1e-4, dict(zip(np.array(plant.state_names)[varies], nrmse))
