@@ -183,7 +183,7 @@ def test_bad_arguments_name_the_field():
 
 
 def test_rates_are_quartic_smooth_over_the_box(plant):
-    """A total-degree-4 Legendre fit over a 7-variable sub-box (the ROM's basis) reaches
+    """A total-degree-4 Legendre fit over an 8-variable sub-box (the ROM's basis) reaches
     NRMSE <= 1e-4 on every rate that varies (the ROM needs 1e-3 over the full box)."""
     from itertools import product
 
