@@ -310,3 +310,18 @@ def test_enospc_at_open_is_a_clear_error(tmp_path):
         FullDisk(tmp_path / "b", flush_thread=False)
     assert ei.value.errno == errno.ENOSPC and "No space" in str(ei.value)
     assert ei.value.filename.endswith("b_0.mcap")
+
+
+def test_rosbags_file_compressed_bag_is_refused_clearly(tmp_path):
+    rosbags2 = pytest.importorskip("rosbags.rosbag2")
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    w = rosbags2.Writer(tmp_path / "fz", version=9, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+    with w:
+        c = w.add_connection("/fin_cmd", "std_msgs/msg/Float64MultiArray", typestore=ts)
+        w.write(c, 1, serialize_message(_fins(1)))
+    from hsv_rom_sim.bag import BagReadError
+    with pytest.raises(BagReadError, match="file-level compression"):
+        BagReader(tmp_path / "fz")

@@ -211,6 +211,10 @@ class BagReader:
             if self.metadata.get("storage_identifier", "mcap") != "mcap":
                 raise BagReadError(f"{self.path}: storage {self.metadata.get('storage_identifier')!r}"
                                    " is not mcap (only MCAP bags are supported)")
+            if str(self.metadata.get("compression_mode", "") or "").lower() == "file":
+                raise BagReadError(f"{self.path}: file-level compression "
+                                   f"({self.metadata.get('compression_format')}) is not supported; "
+                                   "decompress the files first (chunk compression is)")
             for rel in self.metadata.get("relative_file_paths", []):
                 p = self.path / Path(rel).name
                 if p.is_file():
