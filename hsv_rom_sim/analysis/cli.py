@@ -62,7 +62,7 @@ def cmd_export(a: argparse.Namespace) -> int:
 
 
 def _compare(a: argparse.Namespace):
-    from .compare import Trace, compare_traces, trace_of_run
+    from .compare import compare_traces, trace_of_run
     from .extract import load_any
     ov = _topic_overrides(a.topic)
     ra = load_any(a.bag_a, overrides=ov)
