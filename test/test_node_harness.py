@@ -32,10 +32,13 @@ def shipped_model_exists() -> bool:
 
 
 def model_params() -> list[str]:
-    """Parameters that give sim_node a model: the shipped ROM, else the IC3X plant at 100 Hz."""
-    if shipped_model_exists():
-        return []
-    return ["plant:=reference", "reference_plant:=ic3x", "step_rate_hz:=100.0", "publish_rate_hz:=50.0"]
+    """Parameters that give sim_node its model: the defaults (the shipped IC3X ROM)."""
+    assert shipped_model_exists(), ("the shipped model hsv_rom_sim/models/ic3x_default.npz is missing; "
+                                    "the sim_node tests run on it")
+    return []
+
+
+REFERENCE = ["plant:=reference", "step_rate_hz:=100.0", "publish_rate_hz:=50.0"]
 
 
 def start_node(params: Sequence[str], exe: Sequence[str] | None = None, env: dict | None = None,

@@ -955,6 +955,10 @@ def main(args: Sequence[str] | None = None) -> int:
             ex.spin_until_future_complete(node.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except Exception:   # noqa: BLE001
+            if rclpy.ok():
+                raise
+            # SIGINT/SIGTERM shut the context down under a running callback: a normal stop
     finally:
         if node is not None:
             code = node.close()
