@@ -146,13 +146,23 @@ def main(argv=None) -> int:
     def plant_call():
         x, u = nxt()
         plant.f(x[None, :], u[None, :])
-    out["rom_eval_us"] = median_us(rom_call, 3000)
-    out["plant_eval_us"] = median_us(plant_call, 100)
-    out["rom_speedup"] = out["plant_eval_us"] / out["rom_eval_us"]
+    # interleaved repeats (the machine is shared): the speedup is the median of per-repeat ratios
+    rom_t, plant_t = [], []
+    for _ in range(9):
+        rom_t.append(median_us(rom_call, 2000, 1))
+        plant_t.append(median_us(plant_call, 60, 1))
+    out["rom_eval_us"] = float(np.median(rom_t))
+    out["rom_eval_us_min"] = float(np.min(rom_t))
+    out["plant_eval_us"] = float(np.median(plant_t))
+    out["rom_speedup"] = float(np.median(np.array(plant_t) / np.array(rom_t)))
     Xb, Ub = Xs[:1000], Us[:1000]
-    out["rom_batch1000_us_per_point"] = median_us(lambda: model.rates(Xb, Ub), 5) / 1000
-    out["plant_batch1000_us_per_point"] = median_us(lambda: plant.f(Xb, Ub), 1, 3) / 1000
-    out["batch_speedup"] = out["plant_batch1000_us_per_point"] / out["rom_batch1000_us_per_point"]
+    rb, pb = [], []
+    for _ in range(5):
+        rb.append(median_us(lambda: model.rates(Xb, Ub), 3, 1) / 1000)
+        pb.append(median_us(lambda: plant.f(Xb, Ub), 1, 1) / 1000)
+    out["rom_batch1000_us_per_point"] = float(np.median(rb))
+    out["plant_batch1000_us_per_point"] = float(np.median(pb))
+    out["batch_speedup"] = float(np.median(np.array(pb) / np.array(rb)))
 
     # 4. PySINDy on the same samples and library
     if not args.no_pysindy:

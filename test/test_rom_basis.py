@@ -86,3 +86,17 @@ def test_bad_arguments_are_named():
         PolynomialBasis(30, 6)
     with pytest.raises(ValueError, match=r"\(N, 3\)"):
         PolynomialBasis(3, 2).features(np.zeros((4, 2)))
+
+
+def test_legendre_models_convert_exactly_to_monomials():
+    from hsv_rom_sim.rom.basis import to_monomial
+    rng = np.random.default_rng(5)
+    b = PolynomialBasis(5, 4, "legendre")
+    mono = PolynomialBasis(5, 4, "monomial")
+    Z = rng.uniform(-1, 1, (60, 5))
+    for terms in (np.arange(b.n_terms), np.sort(rng.choice(b.n_terms, 30, replace=False))):
+        C = rng.normal(size=(3, terms.size))
+        mt, mc = to_monomial(b, terms, C)
+        np.testing.assert_allclose(mono.features(Z)[:, mt] @ mc.T, b.features(Z)[:, terms] @ C.T,
+                                   atol=1e-12)
+        assert set(mono.degree[mt]) <= set(b.degree[terms]) | set(range(5))

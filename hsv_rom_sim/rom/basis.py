@@ -28,7 +28,7 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 
-__all__ = ["PolynomialBasis", "TermEvaluator", "univariate_table", "power_to_basis", "n_terms",
+__all__ = ["PolynomialBasis", "TermEvaluator", "univariate_table", "power_to_basis", "to_monomial", "n_terms",
            "BASIS_KINDS"]
 
 BASIS_KINDS = ("monomial", "legendre")
@@ -209,6 +209,47 @@ def power_to_basis(kind: str, order: int) -> np.ndarray | None:
     for k in range(order + 1):
         M[k, :k + 1] = npleg.leg2poly(np.eye(k + 1)[k]) * np.sqrt(2 * k + 1)
     return M
+
+
+def to_monomial(basis: PolynomialBasis, terms: Sequence[int] | np.ndarray,
+                coef: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The same polynomial sum_t coef[:, t] phi_terms[t](z) in monomials of z.
+
+    Returns (monomial term indices (T',), coefficients (q, T')) into the monomial basis of the
+    same order and variables (same term ordering). Exact up to rounding; a Legendre product
+    expands into monomials of the same variables with lower or equal powers of the same parity,
+    so compressed Legendre models usually keep their term count. Monomials pass through.
+    """
+    terms = np.asarray(terms, dtype=np.int64)
+    coef = np.asarray(coef, dtype=float)
+    if basis.kind == "monomial":
+        return terms.copy(), coef.copy()
+    M = power_to_basis(basis.kind, basis.order)                 # L_k = sum_l M[k, l] z^l
+    lookup = {row.tobytes(): i for i, row in enumerate(basis.exponents)}
+    acc: dict[int, np.ndarray] = {}
+    for col, t in enumerate(terms):
+        e = basis.exponents[t]
+        nz = np.nonzero(e)[0]
+        parts: list[tuple[np.ndarray, float]] = [(np.zeros(basis.n_vars, dtype=np.int16), 1.0)]
+        for j in nz:
+            a = int(e[j])
+            new = []
+            for ex, c in parts:
+                for l in range(a + 1):
+                    if M[a, l] != 0.0:
+                        ex2 = ex.copy()
+                        ex2[j] = l
+                        new.append((ex2, c * M[a, l]))
+            parts = new
+        for ex, c in parts:
+            k = lookup[ex.tobytes()]
+            if k in acc:
+                acc[k] += c * coef[:, col]
+            else:
+                acc[k] = c * coef[:, col]
+    keys = np.array(sorted(acc), dtype=np.int64)
+    out = np.stack([acc[k] for k in keys], axis=1) if keys.size else np.zeros((coef.shape[0], 0))
+    return keys, out
 
 
 class TermEvaluator:

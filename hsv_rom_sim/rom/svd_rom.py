@@ -30,7 +30,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..plants.base import SampleBox
-from .basis import PolynomialBasis, TermEvaluator
+from .basis import PolynomialBasis, TermEvaluator, to_monomial
 
 __all__ = ["FORMS", "sample_matrix", "fit_dense", "Gram", "SvdSolution", "solve_svd_rom",
            "compress", "RomModel", "predict_rates"]
@@ -306,7 +306,7 @@ class RomModel:
         self._build_eval()
 
     # --- evaluation tables (rebuilt after unpickling) --------------------------------------
-    _EVAL_KEYS = ("evaluator", "_Ce", "rate", "_batch_chunk")
+    _EVAL_KEYS = ("evaluator", "point_evaluator", "_Ce", "rate", "_batch_chunk")
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k not in self._EVAL_KEYS}
@@ -330,6 +330,7 @@ class RomModel:
         self.evaluator: TermEvaluator = self.basis.evaluator(self.terms, mode)
         Ce = np.zeros((q, self.evaluator.n_features))
         Ce[:, self.evaluator.positions] = self.coef
+        perm = np.arange(q)
         if self.form != "1step":
             # rows reordered so that M reshapes to [A_i, B_i] per state row i: (n, n + m)
             perm = np.concatenate([np.r_[i * n:(i + 1) * n, n * n + i * m:n * n + (i + 1) * m]
@@ -338,8 +339,19 @@ class RomModel:
         self._Ce = Ce = np.ascontiguousarray(Ce)
         self._batch_chunk = 2048
         # --- the single-point fast path: every buffer, view and index table bound once --------
-        z, kernel = self.evaluator.point_kernel()
-        dot, subtract, concatenate = np.dot, np.subtract, np.concatenate
+        # Evaluated in monomials of z (the same polynomial, converted exactly at load), which
+        # saves the Legendre table product per call.
+        mono_terms, mono_coef = to_monomial(self.basis, self.terms, self.coef)
+        mbasis = PolynomialBasis(self.basis.n_vars, self.order, "monomial")
+        pev = mbasis.evaluator(mono_terms, mode)
+        self.point_evaluator = pev
+        Cp = np.zeros((q, pev.n_features))
+        Cp[:, pev.positions] = mono_coef
+        if self.form != "1step":
+            Cp = Cp[perm]
+        Cp = np.ascontiguousarray(Cp)
+        z, kernel = pev.point_kernel()
+        dot, subtract, concatenate, mult, take = np.dot, np.subtract, np.concatenate, np.multiply, np.take
         # z = P [x; u; 1]: selection, centring and scaling to [-1, 1] in one product
         P = np.zeros((self.poly_index.size, n + m + 1))
         P[np.arange(self.poly_index.size), self.poly_index] = inv_hw
@@ -354,21 +366,41 @@ class RomModel:
         AB = M.reshape(n, n + m) if form != "1step" else None
         dw = np.empty(n + m)
         empty = np.empty
+        inline = form == "1step" and pev.mode == "factors" and pev.factor_index.shape[0] >= 2
+        if inline:
+            rows = pev._pw_rows
+            pairs = [(rows[k - 1], rows[k]) for k in range(2, len(rows))]
+            tab = pev._table_flat
+            fidx, g, feat = pev.factor_index, pev._gather, pev._feat
+            g0, g1 = g[0], g[1]
+            grest = [g[k] for k in range(2, g.shape[0])]
 
-        if form == "1step":
             def rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
                 """State rates (n,) at one state x (n,) and input u (m,): the single-point fast
                 path (precomputed index tables and buffers; the result is the only allocation)."""
                 concatenate((x, u), out=w)
                 dot(P, w1, out=z)
-                return Ce @ kernel()
+                for a, b in pairs:
+                    mult(a, z, out=b)
+                take(tab, fidx, out=g, mode="clip")
+                mult(g0, g1, out=feat)
+                for row in grest:
+                    mult(feat, row, out=feat)
+                return Cp @ feat
+        elif form == "1step":
+            def rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+                """State rates (n,) at one state x (n,) and input u (m,): the single-point fast
+                path (precomputed index tables and buffers; the result is the only allocation)."""
+                concatenate((x, u), out=w)
+                dot(P, w1, out=z)
+                return Cp @ kernel()
         else:
             def rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
                 """State rates (n,) at one state x (n,) and input u (m,): the single-point fast
                 path (precomputed index tables and buffers; the result is the only allocation)."""
                 concatenate((x, u), out=w)
                 dot(P, w1, out=z)
-                dot(Ce, kernel(), out=M)
+                dot(Cp, kernel(), out=M)
                 subtract(w, w0, out=dw)
                 out = empty(n)
                 dot(AB, dw, out=out)
