@@ -444,6 +444,7 @@ def _make_node_class():
             self._make_ros_entities()
             try:
                 self._start_stepper()
+                self._make_inputs()
                 self._setup_recording()
             except BaseException:
                 self.close()
@@ -520,11 +521,6 @@ def _make_node_class():
             self.pub_imu = self.create_publisher(Imu, "imu", qos)
             self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
             self.pub_clock = self.create_publisher(Clock, "/clock", qos) if cfg.publish_clock else None
-            self.sub_cmd = self.create_subscription(Float64MultiArray, "fin_cmd", self._on_fin_cmd, qos)
-            self.sub_joint = self.create_subscription(JointState, "fin_cmd_joint", self._on_fin_joint, qos)
-            self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
-            self.srv_pause = self.create_service(SetBool, "~/pause", self._on_pause)
-            self.srv_step = self.create_service(Trigger, "~/step", self._on_step)
             # reused message objects
             self.m_odom = Odometry()
             self.m_odom.header.frame_id = cfg.odom_frame_id
@@ -537,6 +533,16 @@ def _make_node_class():
             self.m_imu.header.frame_id = cfg.base_frame_id
             self.m_clock = Clock()
             self.m_diag = DiagnosticArray()
+
+        def _make_inputs(self) -> None:
+            """Command subscriptions and services: created once the stepper runs, so a command
+            publisher that waits for a subscriber (maneuver_node) starts when the sim does."""
+            qos = self.qos
+            self.sub_cmd = self.create_subscription(Float64MultiArray, "fin_cmd", self._on_fin_cmd, qos)
+            self.sub_joint = self.create_subscription(JointState, "fin_cmd_joint", self._on_fin_joint, qos)
+            self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
+            self.srv_pause = self.create_service(SetBool, "~/pause", self._on_pause)
+            self.srv_step = self.create_service(Trigger, "~/step", self._on_step)
 
         def _start_stepper(self) -> None:
             cfg = self.cfg
