@@ -61,8 +61,8 @@ def interleaved_medians(fns: Mapping[str, Callable[[], Any]], repeats: int
 
 def model_variant(model: RomModel, *, terms: np.ndarray | None = None,
                   coef: np.ndarray | None = None, rank: int | None | str = "keep",
-                  compression_tol: float | None = None, info: Mapping[str, Any] | None = None
-                  ) -> RomModel:
+                  compression_tol: float | None = None, output_scale: np.ndarray | None = None,
+                  info: Mapping[str, Any] | None = None) -> RomModel:
     """A copy of ``model`` with other active terms / coefficients (truncation, compression)."""
     return RomModel(
         plant_id=model.plant_id, plant_spec=model.plant_spec, state_names=model.state_names,
@@ -73,7 +73,7 @@ def model_variant(model: RomModel, *, terms: np.ndarray | None = None,
         coef=model.coef if coef is None else coef,
         rank=model.rank if rank == "keep" else rank,
         compression_tol=model.compression_tol if compression_tol is None else compression_tol,
-        output_scale=model.output_scale,
+        output_scale=model.output_scale if output_scale is None else output_scale,
         reference=(model.x0, model.u0, model.f0) if model.form == "2step_exact" else None,
         trim=model.trim, metrics=dict(model.metrics), info={**model.info, **dict(info or {})})
 
@@ -99,19 +99,21 @@ def figure(nrows: int = 1, ncols: int = 1, **kw: Any):
 
 
 def check_figure(fig: Any) -> None:
-    """Raise ValueError unless every axes with data has x and y labels with a unit in [...],
-    a legend, and the axes or the figure has a title."""
+    """Raise ValueError unless every axes with data has x and y labels with a unit in [...]
+    (an x label on an axes sharing x counts) and a legend, and the figure has a title."""
     sup = fig._suptitle.get_text() if getattr(fig, "_suptitle", None) is not None else ""
     for ax in fig.get_axes():
         if not (ax.lines or ax.collections or ax.patches or ax.images):
             continue
-        for what, lab in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
+        xlab = ax.get_xlabel() or next(
+            (a.get_xlabel() for a in ax.get_shared_x_axes().get_siblings(ax) if a.get_xlabel()), "")
+        for what, lab in (("x", xlab), ("y", ax.get_ylabel())):
             if not lab or "[" not in lab or "]" not in lab:
                 raise ValueError(f"plot: {what} axis label {lab!r} needs a unit in [...]")
         if ax.get_legend() is None:
             raise ValueError(f"plot: axes {ax.get_title()!r} has no legend")
-        if not (ax.get_title() or sup):
-            raise ValueError("plot: no title on the axes or the figure")
+    if not (sup or any(a.get_title() for a in fig.get_axes())):
+        raise ValueError("plot: no title on the figure or any of its axes")
 
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> str:

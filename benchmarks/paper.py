@@ -1,0 +1,24 @@
+"""Issue #5: the paper-reproduction studies and report (Klock & Cesnik 2017, sections III.B-E).
+
+    python benchmarks/paper.py --quick --out /tmp/paper            # reduced grids, < 3 min
+    python benchmarks/paper.py --full --out docs/paper --doc docs/paper-reproduction.md
+    python benchmarks/paper.py --quick --out DIR --json out.json --model my_model.npz
+    python benchmarks/paper.py --quick --out DIR --studies maneuver,compression
+
+Writes DIR/paper.json (every figure's data; top-level maneuver_mean_norm_error,
+maneuver_max_norm_error, maneuver_speedup, maneuver_speedup_compressed), the PNGs of the paper's
+Figures 6-14 and 16, and DIR/paper-reproduction.md with the "paper vs ours" table; prints a table.
+The code is hsv_rom_sim/analysis/studies/ (plain numpy/matplotlib, no ROS).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hsv_rom_sim.analysis.studies.paper_report import main  # noqa: E402
+
+if __name__ == "__main__":
+    sys.exit(main())
