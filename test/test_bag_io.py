@@ -325,3 +325,113 @@ def test_rosbags_file_compressed_bag_is_refused_clearly(tmp_path):
     from hsv_rom_sim.bag import BagReadError
     with pytest.raises(BagReadError, match="file-level compression"):
         BagReader(tmp_path / "fz")
+
+
+# ---------------------------------------------------------------------------------- the mcap library
+def _library_summary(path):
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        msgs = [(ch.topic, m.log_time, m.data) for _s, ch, m in reader.iter_messages(log_time_order=True)]
+        return reader.get_header(), summary, msgs
+
+
+def test_file_is_written_by_the_mcap_library(tmp_path):
+    bag = tmp_path / "lib"
+    _write_bag(bag, n=30, chunk_size=2048)
+    header, summary, msgs = _library_summary(bag / "lib_0.mcap")
+    assert header.profile == "ros2" and "mcap-python" in header.library
+    assert summary is not None and summary.statistics.message_count == 90
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes) > 3
+    assert all(ci.message_index_offsets for ci in summary.chunk_indexes)
+    chans = {c.topic: c for c in summary.channels.values()}
+    assert sorted(chans) == ["/hsv/fin_cmd", "/hsv/modal_states", "/hsv/odom"]
+    odom_qos = yaml.safe_load(chans["/hsv/odom"].metadata["offered_qos_profiles"])
+    assert odom_qos[0]["depth"] == 7 and odom_qos[0]["reliability"] == "best_effort"
+    assert chans["/hsv/odom"].metadata["topic_type_hash"].startswith("RIHS01_")
+    assert all(c.message_encoding == "cdr" for c in chans.values())
+    assert [s.encoding for s in summary.schemas.values()] == ["ros2msg"] * 3
+    assert len(msgs) == 90
+
+
+def test_mcap_writer_internals_used_after_errors():
+    """The private fields BagWriter._rewind_library resets must exist in the installed mcap."""
+    import io
+    from mcap.writer import Writer
+    w = Writer(io.BytesIO())
+    for attr in ("chunk_builder", "record_builder", "chunk_indices", "statistics"):
+        assert hasattr(w, f"_Writer__{attr}"), attr
+    st = w._Writer__statistics
+    for f in ("chunk_count", "channel_message_counts", "message_count", "message_start_time",
+              "message_end_time"):
+        assert hasattr(st, f), f
+    assert callable(w._Writer__chunk_builder.reset) and callable(w._Writer__record_builder.end)
+
+
+@pytest.mark.parametrize("where", ["write", "fsync"])
+def test_failed_chunk_is_dropped_and_the_summary_describes_the_rest(tmp_path, where):
+    """A chunk that failed (its write, or the fsync after it) is cut off; the library's summary
+    (statistics, chunk indexes) then describes exactly the durable messages."""
+    bag = tmp_path / where
+    w = BagWriter(bag, chunk_size=1500, flush_thread=False)
+    w.add_topic("odom", Odometry)
+    w.add_topic("fins", Float64MultiArray)
+    k = 0
+    while w.stats.chunks_written < 3:
+        w.write("odom", _odom(k), T0 + 2 * k)
+        w.write("fins", _fins(k), T0 + 2 * k + 1)
+        k += 1
+    durable = w.stats.messages_durable
+    size_before = w.stats.bytes_durable
+    if where == "write":
+        w._write = lambda fd, data: (_ for _ in ()).throw(OSError(errno.EIO, "Input/output error"))
+    else:
+        w._fsync_fn = lambda fd: (_ for _ in ()).throw(OSError(errno.EIO, "Input/output error"))
+    with pytest.raises(BagWriteError) as ei:
+        for j in range(k, k + 1000):
+            w.write("odom", _odom(j), T0 + 2 * j)
+    assert ei.value.errno == errno.EIO
+    assert os.path.getsize(bag / f"{where}_0.mcap") == size_before and w.stats.messages_durable == durable
+    w._write, w._fsync_fn = os.write, os.fsync
+    w.close()
+    header, summary, msgs = _library_summary(bag / f"{where}_0.mcap")
+    n_odom = sum(1 for t, *_ in msgs if t == "odom")
+    assert summary.statistics.message_count == len(msgs) == durable
+    assert summary.statistics.channel_message_counts == {1: n_odom, 2: durable - n_odom}
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes) == 3
+    assert summary.statistics.message_end_time == max(t for _, t, _ in msgs)
+    with BagReader(bag) as r:
+        assert not r.truncated and r.message_count == durable
+        assert [m.msg for m in r.messages("odom")] == [_odom(i) for i in range(n_odom)]
+    rosbags2 = pytest.importorskip("rosbags.rosbag2")
+    with rosbags2.Reader(bag) as rr:
+        assert sum(1 for _ in rr.messages()) == durable
+
+
+def test_error_first_met_at_close_leaves_a_recoverable_file(tmp_path):
+    """close() cannot write the summary: it raises, and the file is cut back to its durable
+    chunks (footer-less, scanned by the reader, repaired by recover)."""
+    from hsv_rom_sim.bag.recover import recover_bag
+    bag = tmp_path / "c"
+    w = BagWriter(bag, chunk_size=10**6, flush_thread=False)
+    w.add_topic("fins", Float64MultiArray)
+    for k in range(50):
+        w.write("fins", _fins(k), T0 + k)
+    w.flush()
+    size = w.stats.bytes_durable
+    for k in range(50, 60):
+        w.write("fins", _fins(k), T0 + k)   # open chunk: its write at close fails too
+    w._write = lambda fd, data: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device"))
+    with pytest.raises(BagWriteError) as ei:
+        w.close()
+    assert ei.value.errno == errno.ENOSPC
+    w.close()                                  # idempotent, no second error
+    assert os.path.getsize(bag / "c_0.mcap") == size
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["message_count"] == 50 and meta["custom_data"]["hsv_rom_sim.incomplete"] == "true"
+    with BagReader(bag) as r:
+        assert r.truncated and [m.msg for m in r.messages()] == [_fins(k) for k in range(50)]
+    recover_bag(bag, tmp_path / "fixed")
+    _, summary, msgs = _library_summary(tmp_path / "fixed" / "fixed_0.mcap")
+    assert summary.statistics.message_count == len(msgs) == 50

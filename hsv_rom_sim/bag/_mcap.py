@@ -1,5 +1,5 @@
-"""Low-level MCAP records (spec: mcap.dev/spec): packing for the writer, a tolerant scanner for the
-reader and recovery. No ROS imports.
+"""Low-level MCAP parsing (spec: mcap.dev/spec): a tolerant scanner for the reader and recovery.
+No ROS imports. (Writing goes through the ``mcap`` library, see ``writer.py``.)
 
 The scanner walks the data section record by record and stops cleanly at the first incomplete or
 implausible record, so a file whose writer was killed yields every complete record; a chunk cut
@@ -10,7 +10,7 @@ from __future__ import annotations
 import struct
 import zlib
 from dataclasses import dataclass, field
-from typing import Callable, Iterator
+from typing import Iterator
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -21,7 +21,6 @@ KNOWN_OPS = frozenset(range(0x01, 0x10))
 
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _REC = struct.Struct("<BQ")
-MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel_id, sequence, log_time, publish_time
 _MSG_FIELDS = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQI")  # message_start_time, message_end_time, uncompressed_size, crc
 
@@ -48,22 +47,6 @@ def _zstd_module():
         return zstandard
     except ImportError:
         return None
-
-
-def compressor(name: str, level: int | None = None) -> Callable[[bytes], bytes]:
-    """bytes -> compressed bytes for chunk compression 'lz4' or 'zstd'."""
-    if name == "lz4":
-        import lz4.frame
-        return lz4.frame.compress
-    if name == "zstd":
-        z = _zstd_module()
-        if z is None:
-            raise ValueError("compression='zstd' needs the backports.zstd or zstandard package")
-        if hasattr(z, "ZstdCompressor") and not hasattr(z, "CompressionParameter"):  # zstandard
-            c = z.ZstdCompressor(level=level or 3)
-            return c.compress
-        return (lambda data: z.compress(data, level=level)) if level else z.compress
-    raise ValueError(f"compression must be None, 'lz4' or 'zstd', got {name!r}")
 
 
 def decompress(name: str, data: bytes, size: int) -> bytes:
@@ -106,95 +89,6 @@ def decompress_partial(name: str, data: bytes) -> bytes:
     except Exception:
         return b""
     return b""
-
-
-# --------------------------------------------------------------------------------------------
-# packing
-def pstr(s: str) -> bytes:
-    b = s.encode("utf-8")
-    return _U32.pack(len(b)) + b
-
-
-def pbytes(b: bytes) -> bytes:
-    return _U32.pack(len(b)) + bytes(b)
-
-
-def pmap_str(d: dict[str, str]) -> bytes:
-    body = b"".join(pstr(k) + pstr(v) for k, v in d.items())
-    return _U32.pack(len(body)) + body
-
-
-def record(op: int, body: bytes) -> bytes:
-    return _REC.pack(op, len(body)) + body
-
-
-def header_record(profile: str, library: str) -> bytes:
-    return record(OP_HEADER, pstr(profile) + pstr(library))
-
-
-def schema_record(schema_id: int, name: str, encoding: str, data: bytes) -> bytes:
-    return record(OP_SCHEMA, _U16.pack(schema_id) + pstr(name) + pstr(encoding) + pbytes(data))
-
-
-def channel_record(channel_id: int, schema_id: int, topic: str, encoding: str, metadata: dict[str, str]) -> bytes:
-    return record(OP_CHANNEL, _U16.pack(channel_id) + _U16.pack(schema_id) + pstr(topic) + pstr(encoding)
-                  + pmap_str(metadata))
-
-
-def message_record(channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes) -> bytes:
-    return MSG_HEAD.pack(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time) + bytes(data)
-
-
-def chunk_record(start: int, end: int, uncompressed: bytes, compression: str, compressed: bytes) -> bytes:
-    body = (_CHUNK_HEAD.pack(start, end, len(uncompressed), zlib.crc32(uncompressed))
-            + pstr(compression) + _U64.pack(len(compressed)) + bytes(compressed))
-    return record(OP_CHUNK, body)
-
-
-def message_index_record(channel_id: int, entries: list[tuple[int, int]]) -> bytes:
-    arr = b"".join(struct.pack("<QQ", t, o) for t, o in entries)
-    return record(OP_MESSAGE_INDEX, _U16.pack(channel_id) + _U32.pack(len(arr)) + arr)
-
-
-def chunk_index_record(start: int, end: int, chunk_offset: int, chunk_length: int,
-                       index_offsets: dict[int, int], index_length: int, compression: str,
-                       compressed_size: int, uncompressed_size: int) -> bytes:
-    offs = b"".join(struct.pack("<HQ", c, o) for c, o in index_offsets.items())
-    body = (struct.pack("<QQQQ", start, end, chunk_offset, chunk_length) + _U32.pack(len(offs)) + offs
-            + _U64.pack(index_length) + pstr(compression) + struct.pack("<QQ", compressed_size, uncompressed_size))
-    return record(OP_CHUNK_INDEX, body)
-
-
-def statistics_record(message_count: int, schema_count: int, channel_count: int, attachment_count: int,
-                      metadata_count: int, chunk_count: int, start: int, end: int,
-                      channel_counts: dict[int, int]) -> bytes:
-    counts = b"".join(struct.pack("<HQ", c, n) for c, n in channel_counts.items())
-    body = struct.pack("<QHIIIIQQ", message_count, schema_count, channel_count, attachment_count,
-                       metadata_count, chunk_count, start, end) + _U32.pack(len(counts)) + counts
-    return record(OP_STATISTICS, body)
-
-
-def metadata_record(name: str, data: dict[str, str]) -> bytes:
-    return record(OP_METADATA, pstr(name) + pmap_str(data))
-
-
-def metadata_index_record(offset: int, length: int, name: str) -> bytes:
-    return record(OP_METADATA_INDEX, struct.pack("<QQ", offset, length) + pstr(name))
-
-
-def summary_offset_record(op: int, start: int, length: int) -> bytes:
-    return record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", op, start, length))
-
-
-def data_end_record(crc: int = 0) -> bytes:
-    return record(OP_DATA_END, _U32.pack(crc))
-
-
-def footer_bytes(summary_start: int, summary_offset_start: int, summary: bytes) -> bytes:
-    """Footer record + closing magic; the CRC covers the summary and the footer up to the CRC."""
-    prefix = struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, summary_offset_start)
-    crc = zlib.crc32(prefix, zlib.crc32(summary)) if summary else zlib.crc32(prefix)
-    return prefix + _U32.pack(crc) + MAGIC
 
 
 # --------------------------------------------------------------------------------------------

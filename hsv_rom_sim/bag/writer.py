@@ -1,18 +1,25 @@
-"""A rosbag2-style MCAP bag writer (the layout and records of rosbag2_storage_mcap, Jazzy).
+"""A rosbag2-style MCAP bag writer (the layout and records of rosbag2_storage_mcap, Jazzy), written
+through the ``mcap`` library's ``mcap.writer.Writer``.
 
 ``BagWriter(directory)`` creates ``directory/metadata.yaml`` and ``directory/<name>_0.mcap``
 (profile ``ros2``, schemas ``ros2msg``, channels ``cdr`` with ``offered_qos_profiles`` and
-``topic_type_hash`` metadata, chunked, indexed, a ``rosbag2`` metadata record and a summary).
+``topic_type_hash`` metadata, chunked, message-indexed, a ``rosbag2`` metadata record and a
+summary with statistics and chunk indexes).
 
-Crash safety: schemas and channels go to the file, outside chunks, as soon as a topic is added;
-a chunk is closed and written when it reaches ``chunk_size`` bytes or has been open for
-``flush_period_s`` (checked on every write and, with ``flush_thread``, by a background timer),
-then fsync'd. A killed writer therefore loses at most the last ``flush_period_s`` of messages;
+Crash safety: the library writes a chunk (with the schemas and channels registered since the
+last one, ahead of its messages) when it exceeds ``chunk_size`` bytes; this writer also closes a
+chunk that has been open for ``flush_period_s`` (checked on every write and, with
+``flush_thread``, by a background timer) through ``Writer.flush()``, and fsyncs the file after
+every chunk. The library writes into an unbuffered sink that goes straight to the file
+descriptor and records the offset, so after each fsync the writer knows how many bytes are
+durable. A killed writer therefore loses at most the last ``flush_period_s`` of messages;
 ``hsv_rom_sim.bag.recover`` (or ``analyze recover``) turns such a file into a finished one.
 
 Write errors (ENOSPC, EIO, EFBIG ...) raise ``BagWriteError`` (an OSError with the errno); the
-file is cut back to its last complete record, further writes are refused, and ``close()`` still
-finishes the file with everything written before the error.
+file is cut back to the offset of the last fsync'd chunk, further writes are refused, and
+``close()`` still finishes the file (summary, footer) with everything durable before the error.
+mcap 1.6's Writer cannot drop a chunk that failed to reach the disk, so ``_rewind_library``
+resets four of its private fields to describe the cut-back file (see there; a test checks them).
 
 Thread-safe: ``write`` may be called from a recording thread while another thread closes.
 """
@@ -28,19 +35,26 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from mcap.exceptions import UnsupportedCompressionError
+from mcap.writer import CompressionType
+from mcap.writer import Writer as _McapWriter
+from mcap.writer import __version__ as _MCAP_VERSION
 
-from . import _mcap as M
 from .qos import normalize_qos, qos_yaml
 from .schemas import SchemaError, get_message_class, normalize_type_name, schema_text
 from .schemas import type_hash as _type_hash
 
-__all__ = ["BagWriter", "BagWriteError", "DEFAULT_CHUNK_SIZE", "COMPRESSION_PRESETS"]
+__all__ = ["BagWriter", "BagWriteError", "WriterStats", "DEFAULT_CHUNK_SIZE", "COMPRESSION_PRESETS"]
 
 DEFAULT_CHUNK_SIZE = 768 * 1024
-#: rosbag2's MCAP storage presets map to (codec, level).
-COMPRESSION_PRESETS = {None: (None, None), "none": (None, None), "": (None, None), "lz4": ("lz4", None),
-                       "zstd": ("zstd", None), "zstd_fast": ("zstd", 1), "zstd_small": ("zstd", 19)}
+#: rosbag2's MCAP storage presets -> the mcap library's chunk compression. The library compresses
+#: zstd at its default level (3) and lz4 at lz4.frame's default; zstd_fast / zstd_small are
+#: accepted for rosbag2 compatibility and give the same zstd chunks (the library has no level).
+COMPRESSION_PRESETS = {None: CompressionType.NONE, "none": CompressionType.NONE, "": CompressionType.NONE,
+                       "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD,
+                       "zstd_fast": CompressionType.ZSTD, "zstd_small": CompressionType.ZSTD}
 METADATA_VERSION = 9
+LIBRARY = f"hsv_rom_sim bag writer (mcap-python {_MCAP_VERSION})"
 
 
 class BagWriteError(OSError):
@@ -56,7 +70,6 @@ class _Topic:
     cls: type | None
     qos: list[dict[str, Any]]
     type_hash: str
-    count: int = 0
 
 
 @dataclass
@@ -70,6 +83,28 @@ class WriterStats:
     last_durable_log_time_ns: int | None = None
     messages_dropped: int = 0
     flush_times_s: list[float] = field(default_factory=list)
+
+
+class _Sink:
+    """The output stream handed to ``mcap.writer.Writer``: ``write`` goes straight to the file
+    descriptor through the BagWriter (no user-space buffer, so whatever the library has written is
+    in the kernel and an fsync makes it durable), ``tell`` is the offset written so far.
+    It is not an ``io.RawIOBase``, so the library does not wrap it in a BufferedWriter."""
+
+    __slots__ = ("_owner",)
+
+    def __init__(self, owner: "BagWriter") -> None:
+        self._owner = weakref.proxy(owner)   # no reference cycle: a forgotten writer is collected
+
+    def write(self, data: bytes) -> int:
+        self._owner._emit(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._owner._offset
+
+    def flush(self) -> None:
+        pass
 
 
 class BagWriter:
@@ -91,25 +126,23 @@ class BagWriter:
                  flush_period_s: float = 1.0, compression: str | None = None, name: str | None = None,
                  fsync: bool = True, flush_thread: bool = True, schema_source: str = "auto",
                  custom_data: dict[str, str] | None = None) -> None:
-        if not isinstance(chunk_size, int) or chunk_size < 1:
+        if not isinstance(chunk_size, int) or isinstance(chunk_size, bool) or chunk_size < 1:
             raise ValueError(f"chunk_size must be a positive int (bytes), got {chunk_size!r}")
         if not (flush_period_s > 0):
             raise ValueError(f"flush_period_s must be > 0 s, got {flush_period_s!r}")
         if compression not in COMPRESSION_PRESETS:
             raise ValueError(f"compression must be one of {[k for k in COMPRESSION_PRESETS if k]} or None, "
                              f"got {compression!r}")
-        codec, level = COMPRESSION_PRESETS[compression]
-        self._compress = M.compressor(codec, level) if codec else None
-        self._codec = codec or ""
+        self._closed = True      # until the file is open (a failing __init__ leaves nothing to close)
+        self._thread: threading.Thread | None = None
         self.directory = Path(directory)
         if self.directory.exists():
             if not self.directory.is_dir() or any(self.directory.iterdir()):
                 raise FileExistsError(_errno.EEXIST, "bag directory exists and is not empty", str(self.directory))
-        self.directory.mkdir(parents=True, exist_ok=True)
-        stem = name or self.directory.name or "bag"
-        self.path = self.directory / f"{stem}_0.mcap"
+        self.path = self.directory / f"{name or self.directory.name or 'bag'}_0.mcap"
         self.metadata_path = self.directory / "metadata.yaml"
         self.chunk_size = chunk_size
+        self.compression = compression or None
         self.flush_period_s = float(flush_period_s)
         self._fsync = bool(fsync)
         self._schema_source = schema_source
@@ -117,23 +150,30 @@ class BagWriter:
         self.stats = WriterStats()
         self.error: BagWriteError | None = None
         self._lock = threading.RLock()
-        self._closed = False
         self._topics: dict[str, _Topic] = {}
-        self._channel_meta: dict[int, tuple[int, int, str, dict[str, str]]] = {}
-        self._recounted = False
-        self._schemas: dict[str, tuple[int, str, bytes]] = {}   # type -> (id, name, data)
-        self._chunk_index: list[bytes] = []
-        self._channel_counts: dict[int, int] = {}
-        self._start: int | None = None
-        self._end: int | None = None
-        self._write = os.write           # test seam for injected I/O errors
-        self._thread: threading.Thread | None = None
-        self._reset_chunk()
+        self._schema_ids: dict[str, int] = {}
+        self._write = os.write           # test seams for injected I/O errors
+        self._fsync_fn = os.fsync
+        # messages handed to the library since the last durable chunk, and the durable ones
+        self._pending: dict[int, int] = {}
+        self._pending_n = 0
+        self._pending_range: tuple[int, int] | None = None
+        self._chunk_opened = time.monotonic()
+        self._durable: dict[int, int] = {}
+        self._durable_range: tuple[int, int] | None = None
+        try:
+            self._mcap = _McapWriter(_Sink(self), chunk_size=chunk_size,
+                                     compression=COMPRESSION_PRESETS[compression])
+        except UnsupportedCompressionError as exc:
+            module = "lz4" if COMPRESSION_PRESETS[compression] is CompressionType.LZ4 else "zstandard"
+            raise ValueError(f"compression={compression!r} needs the {module!r} package ({exc})") from None
+        self.directory.mkdir(parents=True, exist_ok=True)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._offset = 0
         self._durable_offset = 0
+        self._closed = False
         try:
-            self._emit(M.MAGIC + M.header_record("ros2", "hsv_rom_sim bag writer"))
+            self._call(self._mcap.start, profile="ros2", library=LIBRARY)
             self._sync()
             self._fsync_dir()
         except BagWriteError:
@@ -153,7 +193,9 @@ class BagWriter:
         """Declare a topic: ``msg_type`` a ROS message class or 'pkg/msg/Type', ``qos`` a dict, an rclpy
         QoSProfile, a list of them, or rosbag2 YAML text (offered_qos_profiles). ``schema`` gives the
         ros2msg text (needed for a type not importable here, then only bytes can be written);
-        ``type_hash`` overrides the RIHS01 hash found in the installed type description."""
+        ``type_hash`` overrides the RIHS01 hash found in the installed type description.
+
+        The schema and channel records go into the next chunk, ahead of its messages."""
         with self._lock:
             self._check_open()
             if not isinstance(name, str) or not name:
@@ -172,22 +214,14 @@ class BagWriter:
                         raise
             profiles = normalize_qos(qos)
             thash = type_hash if type_hash is not None else (_type_hash(full) if cls is not None else "")
-            records = b""
-            if full not in self._schemas:
-                text = schema if schema is not None else schema_text(full, self._schema_source)
-                sid = len(self._schemas) + 1
-                self._schemas[full] = (sid, full, text.encode("utf-8"))
-                records += M.schema_record(sid, full, "ros2msg", text.encode("utf-8"))
-            sid = self._schemas[full][0]
-            cid = len(self._topics) + 1
             meta = {"offered_qos_profiles": qos_yaml(profiles), "topic_type_hash": thash}
-            records += M.channel_record(cid, sid, name, "cdr", meta)
-            self._channel_meta[cid] = (cid, sid, name, meta)
-            # definitions go to the data section at once (outside chunks): a crash keeps them.
-            # An open chunk is written first so the file stays in order.
-            self._finalize_chunk()
-            self._emit(records)
-            self._sync()
+            if full not in self._schema_ids:
+                text = schema if schema is not None else schema_text(full, self._schema_source)
+                self._schema_ids[full] = self._call(self._mcap.register_schema, full, "ros2msg",
+                                                    text.encode("utf-8"))
+            sid = self._schema_ids[full]
+            cid = self._call(self._mcap.register_channel, name, "cdr", sid, meta)
+            self._after_library_write(time.perf_counter())
             self._topics[name] = _Topic(name, full, cid, sid, cls, profiles, thash)
 
     def topics(self) -> dict[str, str]:
@@ -216,6 +250,8 @@ class BagWriter:
         pt = lt if publish_time_ns is None else int(publish_time_ns)
         if not (0 <= lt < 2**64 and 0 <= pt < 2**64):
             raise ValueError(f"log_time_ns and publish_time_ns must be in [0, 2**64) ns, got {lt}, {pt}")
+        if not 0 <= sequence < 2**32:
+            raise ValueError(f"sequence must be in [0, 2**32), got {sequence}")
         with self._lock:
             if self._closed:
                 raise ValueError("write() on a closed BagWriter")
@@ -223,22 +259,21 @@ class BagWriter:
                 self.stats.messages_dropped += 1
                 raise BagWriteError(self.error.errno, f"bag writer failed earlier: {self.error.strerror}; "
                                     "message not written", str(self.path)) from self.error
-            if self._chunk_messages == 0:
+            if self._pending_n == 0:
                 self._chunk_opened = time.monotonic()
-                self._chunk_start = self._chunk_end = lt
+                self._pending_range = (lt, lt)
             else:
-                self._chunk_start = min(self._chunk_start, lt)
-                self._chunk_end = max(self._chunk_end, lt)
-            self._chunk_idx.setdefault(t.channel_id, []).append((lt, len(self._chunk)))
-            self._chunk += M.message_record(t.channel_id, sequence, lt, pt, data)
-            self._chunk_messages += 1
-            t.count += 1
-            self._channel_counts[t.channel_id] = self._channel_counts.get(t.channel_id, 0) + 1
-            self._start = lt if self._start is None else min(self._start, lt)
-            self._end = lt if self._end is None else max(self._end, lt)
+                lo, hi = self._pending_range
+                self._pending_range = (lo if lo <= lt else lt, hi if hi >= lt else lt)
+            self._pending[t.channel_id] = self._pending.get(t.channel_id, 0) + 1
+            self._pending_n += 1
             self.stats.messages_written += 1
-            if (len(self._chunk) >= self.chunk_size
-                    or time.monotonic() - self._chunk_opened >= self.flush_period_s):
+            t0 = time.perf_counter()
+            # the library closes and writes the chunk itself once it exceeds chunk_size
+            self._call(self._mcap.add_message, t.channel_id, lt, data, pt, sequence)
+            if self._offset != self._durable_offset:
+                self._after_library_write(t0)
+            elif time.monotonic() - self._chunk_opened >= self.flush_period_s:
                 self._finalize_chunk()
 
     def flush(self) -> None:
@@ -250,14 +285,15 @@ class BagWriter:
     def poll(self) -> None:
         """Close the open chunk if it is due (open >= flush_period_s); cheap, for idle loops."""
         with self._lock:
-            if (not self._closed and self.error is None and self._chunk_messages
+            if (not self._closed and self.error is None and self._pending_n
                     and time.monotonic() - self._chunk_opened >= self.flush_period_s):
                 self._finalize_chunk()
 
     def close(self) -> None:
-        """Finish the file (summary, footer) and write metadata.yaml. Idempotent.
+        """Finish the file (rosbag2 metadata record, summary, footer) and write metadata.yaml.
+        Idempotent.
 
-        After an earlier write error the file is finished with what was written before it
+        After an earlier write error the file is finished with what was durable before it
         (or left footer-less if even that fails; ``recover`` repairs it) and no error is raised
         again; an error first met here is raised as BagWriteError after the same best effort.
         """
@@ -276,13 +312,18 @@ class BagWriter:
                 except BagWriteError:
                     pass
             finished = False
-            for _attempt in range(2):
-                try:
-                    self._finish_file()
-                    finished = True
-                    break
-                except BagWriteError:
-                    self._truncate_to_durable()
+            try:
+                if self._mcap is None:
+                    raise BagWriteError(_errno.EIO, "mcap writer state lost after a write error", str(self.path))
+                info = self._bag_info()
+                self._call(self._mcap.add_metadata, "rosbag2", {
+                    "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
+                    "ros_distro": info["ros_distro"]})
+                self._call(self._mcap.finish)
+                self._sync()
+                finished = True
+            except BagWriteError:
+                pass      # cut back to the last durable chunk: a footer-less file recover repairs
             try:
                 os.close(self._fd)
             except OSError:
@@ -321,31 +362,29 @@ class BagWriter:
             raise BagWriteError(self.error.errno, f"bag writer failed earlier: {self.error.strerror}",
                                 str(self.path)) from self.error
 
-    def _reset_chunk(self) -> None:
-        self._chunk = bytearray()
-        self._chunk_idx: dict[int, list[tuple[int, int]]] = {}
-        self._chunk_messages = 0
-        self._chunk_start = 0
-        self._chunk_end = 0
-        self._chunk_opened = time.monotonic()
-
-    def _emit(self, data: bytes) -> None:
-        """Write all of ``data`` at the end of the file; OSError -> BagWriteError (file cut back)."""
-        view = memoryview(data)
+    def _call(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        """Call the mcap Writer; an OSError from the file becomes BagWriteError (file cut back)."""
         try:
-            while view:
-                n = self._write(self._fd, view)
-                if n <= 0:
-                    raise OSError(_errno.EIO, "write returned 0 bytes")
-                self._offset += n
-                view = view[n:]
+            return fn(*args, **kwargs)
+        except BagWriteError:
+            raise
         except OSError as exc:
             self._fail(exc)
+
+    def _emit(self, data: bytes) -> None:
+        """Write all of ``data`` at the end of the file (called by the library through _Sink)."""
+        view = memoryview(data)
+        while view:
+            n = self._write(self._fd, view)
+            if n <= 0:
+                raise OSError(_errno.EIO, "write returned 0 bytes")
+            self._offset += n
+            view = view[n:]
 
     def _sync(self) -> None:
         if self._fsync:
             try:
-                os.fsync(self._fd)
+                self._fsync_fn(self._fd)
             except OSError as exc:
                 self._fail(exc)
         self._durable_offset = self._offset
@@ -369,6 +408,7 @@ class BagWriter:
         if self.error is None:
             self.error = err
         self._truncate_to_durable()
+        self._rewind_library()
         raise err
 
     def _truncate_to_durable(self) -> None:
@@ -378,6 +418,63 @@ class BagWriter:
             self._offset = self._durable_offset
         except OSError:
             pass
+
+    def _rewind_library(self) -> None:
+        """Make the mcap Writer describe the file as cut back to ``_durable_offset``, so that
+        ``finish()`` writes a correct summary after a failed chunk.
+
+        mcap 1.6's Writer has no public way to drop a chunk that did not reach the disk; this
+        resets four private (name-mangled) fields, all checked by
+        ``test_bag_io.test_mcap_writer_internals_used_after_errors``:
+        ``__chunk_builder.reset()`` (drop the unwritten messages), ``__record_builder.end()``
+        (drop unwritten record bytes), ``__chunk_indices`` (keep the chunks that end before the
+        cut) and ``__statistics`` (counts and times of the durable messages only).
+        """
+        w = self._mcap
+        self._pending, self._pending_n, self._pending_range = {}, 0, None
+        try:
+            w._Writer__chunk_builder.reset()
+            w._Writer__record_builder.end()
+            kept = [ci for ci in w._Writer__chunk_indices
+                    if ci.chunk_start_offset + ci.chunk_length + ci.message_index_length <= self._durable_offset]
+            w._Writer__chunk_indices[:] = kept
+            st = w._Writer__statistics
+            st.chunk_count = len(kept)
+            st.channel_message_counts.clear()
+            st.channel_message_counts.update(self._durable)
+            st.message_count = sum(self._durable.values())
+            st.message_start_time, st.message_end_time = self._durable_range or (0, 0)
+        except AttributeError:   # another mcap version: leave the file footer-less (recover repairs it)
+            self._mcap = None
+
+    def _after_library_write(self, t0: float) -> None:
+        """The library wrote records (a chunk and its message indexes): fsync, count them durable."""
+        if self._offset == self._durable_offset:
+            return
+        self._sync()
+        st = self.stats
+        if self._pending_n:
+            for cid, n in self._pending.items():
+                self._durable[cid] = self._durable.get(cid, 0) + n
+            lo, hi = self._pending_range
+            if self._durable_range is not None:
+                lo, hi = min(lo, self._durable_range[0]), max(hi, self._durable_range[1])
+            self._durable_range = (lo, hi)
+            st.messages_durable += self._pending_n
+            st.chunks_written += 1
+            st.last_durable_log_time_ns = hi
+            self._pending, self._pending_n, self._pending_range = {}, 0, None
+        st.bytes_durable = self._durable_offset
+        st.flush_times_s.append(time.perf_counter() - t0)
+        if len(st.flush_times_s) > 1000:
+            del st.flush_times_s[:500]
+
+    def _finalize_chunk(self) -> None:
+        if self._pending_n == 0 or self._mcap is None:
+            return
+        t0 = time.perf_counter()
+        self._call(self._mcap.flush)     # finishes the open chunk and writes it
+        self._after_library_write(t0)
 
     @staticmethod
     def _flush_loop(ref: "weakref.ref[BagWriter]", stop: threading.Event, wait: float) -> None:
@@ -392,43 +489,11 @@ class BagWriter:
                 pass  # kept in w.error; the next write() raises it
             del w
 
-    def _finalize_chunk(self) -> None:
-        if self._chunk_messages == 0:
-            return
-        t0 = time.perf_counter()
-        raw = bytes(self._chunk)
-        comp = self._compress(raw) if self._compress else raw
-        chunk_offset = self._offset
-        chunk = M.chunk_record(self._chunk_start, self._chunk_end, raw, self._codec, comp)
-        index_offsets = {}
-        idx = bytearray()
-        pos = chunk_offset + len(chunk)
-        for cid, entries in self._chunk_idx.items():
-            index_offsets[cid] = pos + len(idx)
-            idx += M.message_index_record(cid, entries)
-        n_msgs, end = self._chunk_messages, self._chunk_end
-        self._emit(chunk + bytes(idx))
-        self._sync()
-        self._chunk_index.append(M.chunk_index_record(
-            self._chunk_start, self._chunk_end, chunk_offset, len(chunk), index_offsets, len(idx),
-            self._codec, len(comp), len(raw)))
-        self._reset_chunk()
-        st = self.stats
-        st.messages_durable += n_msgs
-        st.chunks_written += 1
-        st.bytes_durable = self._durable_offset
-        st.last_durable_log_time_ns = end if st.last_durable_log_time_ns is None else max(end, st.last_durable_log_time_ns)
-        st.flush_times_s.append(time.perf_counter() - t0)
-        if len(st.flush_times_s) > 1000:
-            del st.flush_times_s[:500]
-
-    def _durable_counts(self) -> dict[int, int]:
-        return dict(self._channel_counts)
-
     def _bag_info(self, complete: bool = True) -> dict[str, Any]:
-        start = self._start or 0
-        duration = (self._end - self._start) if self._start is not None else 0
-        count = sum(t.count for t in self._topics.values())
+        """rosbag2's BagMetadata (version 9) of the durable messages."""
+        start, end = self._durable_range or (0, 0)
+        duration = end - start
+        count = sum(self._durable.values())
         return {
             "version": METADATA_VERSION,
             "storage_identifier": "mcap",
@@ -438,7 +503,7 @@ class BagWriter:
             "topics_with_message_count": [
                 {"topic_metadata": {"name": t.name, "type": t.msg_type, "serialization_format": "cdr",
                                     "offered_qos_profiles": t.qos, "type_description_hash": t.type_hash},
-                 "message_count": t.count}
+                 "message_count": self._durable.get(t.channel_id, 0)}
                 for t in self._topics.values()],
             "compression_format": "",
             "compression_mode": "",
@@ -450,76 +515,7 @@ class BagWriter:
             "ros_distro": os.environ.get("ROS_DISTRO", "jazzy"),
         }
 
-    def _finish_file(self) -> None:
-        if self.error is not None:
-            # counts from what is durable only: drop the topics' counts of lost messages
-            self._recount_after_error()
-        out = bytearray()
-        base = self._offset
-        out += M.data_end_record(0)
-        info = self._bag_info()
-        meta_offset = base + len(out)
-        meta_rec = M.metadata_record("rosbag2", {
-            "serialized_metadata": yaml.safe_dump(info, default_flow_style=False, sort_keys=False),
-            "ros_distro": info["ros_distro"]})
-        out += meta_rec
-        summary_start = base + len(out)
-        groups: list[tuple[int, int, int]] = []
-
-        def group(op: int, records: list[bytes]) -> None:
-            if not records:
-                return
-            start = base + len(out)
-            for r in records:
-                out.extend(r)
-            groups.append((op, start, base + len(out) - start))
-
-        group(M.OP_SCHEMA, [M.schema_record(sid, nm, "ros2msg", data) for sid, nm, data in self._schemas.values()])
-        group(M.OP_CHANNEL, [M.channel_record(cid, sid, name, "cdr", meta)
-                             for (cid, sid, name, meta) in self._channel_meta.values()])
-        counts = self._durable_counts()
-        group(M.OP_STATISTICS, [M.statistics_record(
-            sum(counts.values()), len(self._schemas), len(self._topics), 0, 1, len(self._chunk_index),
-            self._start or 0, self._end or 0, counts)])
-        group(M.OP_CHUNK_INDEX, list(self._chunk_index))
-        group(M.OP_METADATA_INDEX, [M.metadata_index_record(meta_offset, len(meta_rec), "rosbag2")])
-        offsets_start = base + len(out)
-        for op, start, length in groups:
-            out += M.summary_offset_record(op, start, length)
-        summary = bytes(out[summary_start - base:])
-        out += M.footer_bytes(summary_start, offsets_start, summary)
-        self._emit(bytes(out))
-        self._sync()
-
-    def _recount_after_error(self) -> None:
-        """After a failure, make counts and times describe the durable chunks only."""
-        if self._recounted:
-            return
-        self._recounted = True
-        self._reset_chunk()
-        # rebuild per-channel counts from the chunk indexes' message index records is not possible
-        # without re-reading; re-read the durable part of the file instead.
-        try:
-            with open(self.path, "rb") as f:
-                buf = f.read(self._durable_offset)
-            res = M.scan(buf)
-        except (OSError, M.McapFormatError):
-            return
-        counts: dict[int, int] = {}
-        start = end = None
-        for ref in res.chunks:
-            for ch, _s, lt, _p, _d in M.chunk_messages(M.chunk_data(buf, ref)):
-                counts[ch] = counts.get(ch, 0) + 1
-                start = lt if start is None else min(start, lt)
-                end = lt if end is None else max(end, lt)
-        self._channel_counts = counts
-        self._start, self._end = start, end
-        for t in self._topics.values():
-            t.count = counts.get(t.channel_id, 0)
-
     def _write_metadata_yaml(self, complete: bool) -> None:
-        if self.error is not None:
-            self._recount_after_error()
         text = yaml.safe_dump({"rosbag2_bagfile_information": self._bag_info(complete)},
                               default_flow_style=False, sort_keys=False)
         tmp = self.metadata_path.with_suffix(".yaml.tmp")
