@@ -4,6 +4,7 @@
     python benchmarks/paper.py --full --out docs/paper --doc docs/paper-reproduction.md
     python benchmarks/paper.py --quick --out DIR --json out.json --model my_model.npz
     python benchmarks/paper.py --quick --out DIR --studies maneuver,compression
+    python benchmarks/paper.py --out docs/paper --from-json run/paper.json --doc docs/paper-reproduction.md
 
 Writes DIR/paper.json (every figure's data; top-level maneuver_mean_norm_error,
 maneuver_max_norm_error, maneuver_speedup, maneuver_speedup_compressed), the PNGs of the paper's

@@ -59,6 +59,13 @@ def test_smoke_report_every_study_on_the_chain(chain_model, tmp_path):
     assert "## Paper vs ours" in text and "Stable** means" in text
     for name in pr.FIGURES.values():
         assert f"(../{name})" in text                       # links relative to the document
+    # the report can be rebuilt from the JSON alone
+    js = tmp_path / "run.json"
+    js.write_text(json.dumps(res, allow_nan=False))
+    again = tmp_path / "again"
+    assert pr.main(["--out", str(again), "--from-json", str(js), "--doc", str(again / "r.md")]) == 0
+    assert (again / "r.md").read_text().count("| ") > 50
+    assert len(list(again.glob("fig*.png"))) == len(pr.FIGURES)
 
 
 def test_cli_reports_a_missing_model(tmp_path, capsys):

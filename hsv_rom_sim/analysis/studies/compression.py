@@ -29,7 +29,7 @@ from .common import compressed_model, interleaved_medians, jsonable
 from .maneuver import Flight, ManeuverConfig, error_summary, final_rmse, fly
 
 __all__ = ["CompressionConfig", "run_compression", "PAPER_COMPRESSION", "plot_compression",
-           "select_tolerance", "rate_test_set"]
+           "select_tolerance", "rate_test_set", "uncompressed_twin"]
 
 PAPER_COMPRESSION = {
     "entries_dense": 28640, "entries_zero_columns_removed": 11264,
@@ -59,6 +59,38 @@ class CompressionConfig:
             raise ValueError(f"tolerances: finite numbers > 0, got {list(self.tolerances)}")
         if not (isinstance(self.repeats, int) and self.repeats >= 1):
             raise ValueError(f"repeats: an integer >= 1, got {self.repeats!r}")
+
+
+def uncompressed_twin(model: RomModel, log: Callable[[str], None] | None = None
+                      ) -> tuple[RomModel | None, dict[str, Any]]:
+    """Retrain ``model`` from the training config stored in it, with compression off.
+
+    Same config (seed, box, sizes, orders), so the same samples and the same fit; the stored
+    model should then be this twin compressed at its own tolerance, which is checked (same
+    terms, largest coefficient difference). Returns (twin or None, info)."""
+    from ...rom.training import TrainConfig, train
+    say = log or (lambda s: None)
+    cfgd = dict(model.info.get("config") or {})
+    if not cfgd:
+        return None, {"ok": False, "reason": "the model stores no training config"}
+    cfgd.update(compression_tol=0.0, executor="serial", store=None, output=None, ranges_file=None,
+                ranges=model.box.to_dict(), save_unconverged=True)
+    t = time.perf_counter()
+    try:
+        dense = train(TrainConfig(**cfgd)).model
+    except Exception as exc:  # noqa: BLE001 - any failure: fall back to the model as it is
+        return None, {"ok": False, "reason": f"retraining failed: {exc}"}
+    rel = model.info.get("compression_scale", "output") == "output"
+    again = compressed_model(dense, model.compression_tol, rel)
+    same = bool(np.array_equal(again.terms, model.terms))
+    diff = float(np.max(np.abs(again.coef - model.coef)) / np.max(np.abs(model.coef))) if same else None
+    info = {"ok": True, "retrain_s": time.perf_counter() - t, "n_terms": dense.n_active_terms,
+            "reproduces_terms": same, "max_rel_coef_diff": diff,
+            "compression_tol": model.compression_tol}
+    say(f"uncompressed twin retrained in {info['retrain_s']:.1f}s: {dense.n_active_terms} terms; "
+        f"compressing it at {model.compression_tol:g} reproduces the model: {same}"
+        + (f" (coefficients to {diff:.1e})" if same else ""))
+    return dense, info
 
 
 def rate_test_set(model: RomModel, plant: Any, n: int, seed: int) -> tuple[np.ndarray, ...]:

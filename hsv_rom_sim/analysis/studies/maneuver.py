@@ -168,8 +168,9 @@ def fly(dyn: Any, flight: Flight, cfg: ManeuverConfig, method: str = "rk4",
     if method == "rk4":
         env = None
         if guard_rtol is not None:
-            env = Envelope(flight.model.box, flight.model.state_names, (), policy="stop",
-                           rtol=guard_rtol)
+            m = flight.model
+            env = Envelope(m.box, m.state_names, m.input_names, policy="stop",
+                           ignore=m.input_names, rtol=guard_rtol)
         return simulate_rk4(dyn, flight.x0, flight.schedule, cfg.dt_s, n_steps=cfg.n_steps,
                             fins0=flight.u0, envelope=env)
     if method != "rk45":
@@ -244,18 +245,23 @@ def rate_cost_us(dyn: Any, x: np.ndarray, u: np.ndarray, calls: int, blocks: int
 
 def run_maneuver(model: RomModel, cfg: ManeuverConfig | None = None, plant: Any = None,
                  log: Callable[[str], None] | None = None,
-                 keep: dict[str, Any] | None = None, flight: Flight | None = None) -> dict[str, Any]:
+                 keep: dict[str, Any] | None = None, flight: Flight | None = None,
+                 compressed: RomModel | None = None) -> dict[str, Any]:
     """Fly the manoeuvre with the reference, the dense and the compressed model (RK4 and RK45);
     errors, wall times, speedups, per-evaluation costs and down-sampled traces (JSON-able).
 
     ``keep`` (a dict) receives the :class:`Flight` and the full-resolution reference RK4
     trajectory under 'flight' and 'reference' for the other studies; ``flight`` reuses one
-    made by :func:`setup_flight`."""
+    made by :func:`setup_flight`; ``compressed`` replaces the model compressed at
+    ``cfg.compression_tol`` (e.g. a shipped model that is itself compressed)."""
     cfg = cfg or ManeuverConfig()
     say = log or (lambda s: None)
     t0 = time.perf_counter()
     fl = flight if flight is not None else setup_flight(model, cfg, plant)
-    comp = compressed_model(model, cfg.compression_tol) if cfg.compression_tol > 0 else model
+    if compressed is not None:
+        comp = compressed
+    else:
+        comp = compressed_model(model, cfg.compression_tol) if cfg.compression_tol > 0 else model
     romc = RomDynamics(comp)
     names = model.state_names
     width = fl.state_box_width
@@ -322,7 +328,8 @@ def run_maneuver(model: RomModel, cfg: ManeuverConfig | None = None, plant: Any 
                   "rank": model.rank, "n_terms_full": model.basis.n_terms,
                   "n_terms_active": model.n_active_terms, "coef_entries": model.coef_entries,
                   "poly_inputs": list(model.poly_inputs), "plant_id": model.plant_id},
-        "compressed_model": {"compression_tol": cfg.compression_tol, "relative_to": "output range",
+        "compressed_model": {"compression_tol": comp.compression_tol, "relative_to": "output range",
+                             "summary": comp.summary(),
                              "n_terms_active": comp.n_active_terms, "coef_entries": comp.coef_entries},
         "state_names": list(names), "state_units": list(model.state_units),
         "input_names": list(model.input_names), "input_units": list(model.input_units),

@@ -35,7 +35,7 @@ import numpy as np
 
 from .common import fmt, jsonable
 from .compression import (CompressionConfig, PAPER_COMPRESSION, plot_compression, run_compression,
-                          select_tolerance)
+                          select_tolerance, uncompressed_twin)
 from .maneuver import (ManeuverConfig, PAPER_MANEUVER, excited_states, fly, plot_inputs,
                        plot_longitudinal, plot_states, run_maneuver, setup_flight)
 from .stability import (PAPER_STABILITY, StabilityConfig, exact_limit, plot_boundary,
@@ -84,7 +84,7 @@ def preset(name: str) -> ReportConfig:
                                       max_terms=800, max_fit_flops=5e9, max_sample_entries=4e6,
                                       max_rate_flops=2e5),
             maneuver=ManeuverConfig(repeats=1, rk45_repeats=1),
-            truncation=TruncationConfig(method="projection", repeats=1, rk45=False),
+            truncation=TruncationConfig(method="auto", repeats=1, rk45=False),
             compression=CompressionConfig(tolerances=tuple(10.0 ** e for e in range(-10, -4)),
                                           repeats=1, n_test=1000))
     raise ValueError(f"preset: 'quick' or 'full', got {name!r}")
@@ -116,8 +116,18 @@ def run_report(cfg: ReportConfig, model: Any = None, model_path: str | None = No
         out["model_path"] = str(path)
     if need_model:
         out["model"] = {"summary": model.summary(), "metrics_test": model.metrics.get("test", {}),
-                        "n_train": model.metrics.get("n_train"), "plant_id": model.plant_id}
+                        "n_train": model.metrics.get("n_train"), "plant_id": model.plant_id,
+                        "compression_tol": model.compression_tol}
         mcfg = cfg.maneuver
+        t = time.perf_counter()
+        shipped_compressed = None
+        if model.compression_tol > 0:
+            # the paper's dense-vs-compressed pair: retrain the uncompressed twin
+            dense, twin = uncompressed_twin(model, say)
+            out["model"]["uncompressed_twin"] = twin
+            if dense is not None:
+                model, shipped_compressed = dense, model
+        out["timings_s"]["uncompressed_twin"] = time.perf_counter() - t
         t = time.perf_counter()
         flight = setup_flight(model, mcfg)
         ref_t0 = time.perf_counter()
@@ -133,18 +143,27 @@ def run_report(cfg: ReportConfig, model: Any = None, model_path: str | None = No
             say("compression sweep (Figure 16)")
             out["compression"] = comp = run_compression(model, flight, ref, mcfg, cfg.compression,
                                                         headline, ref_s, say)
-            chosen = select_tolerance(comp, cfg.compression.select_nrmse)
+            if shipped_compressed is None:
+                chosen = select_tolerance(comp, cfg.compression.select_nrmse)
             comp["selected"] = chosen
+            comp["shipped_tolerance"] = shipped_compressed.compression_tol if shipped_compressed else None
             out["timings_s"]["compression"] = time.perf_counter() - t
         if "maneuver" in cfg.studies:
             t = time.perf_counter()
             m2 = replace(mcfg, compression_tol=chosen["tolerance"]) if chosen else mcfg
-            say(f"manoeuvre (Figures 8-11), compressed model at tolerance {m2.compression_tol:g}")
             keep: dict[str, Any] = {}
-            out["maneuver"] = man = run_maneuver(model, m2, log=say, keep=keep, flight=flight)
-            man["compression_selected_by"] = (
-                f"largest tolerance of the Figure-16 sweep with rate test NRMSE <= "
-                f"{cfg.compression.select_nrmse:g}" if chosen else "ManeuverConfig.compression_tol")
+            out["maneuver"] = man = run_maneuver(model, m2, log=say, keep=keep, flight=flight,
+                                                 compressed=shipped_compressed)
+            if shipped_compressed is not None:
+                man["compression_selected_by"] = (
+                    "the shipped model itself, compressed by its training config; the dense model is "
+                    "its uncompressed twin retrained from the same config")
+            elif chosen:
+                man["compression_selected_by"] = (
+                    f"largest tolerance of the Figure-16 sweep with rate test NRMSE <= "
+                    f"{cfg.compression.select_nrmse:g}")
+            else:
+                man["compression_selected_by"] = "ManeuverConfig.compression_tol"
             rk4 = man["rk4"]
             out.update({
                 "maneuver_mean_norm_error": rk4["error"]["mean"],
@@ -156,7 +175,7 @@ def run_report(cfg: ReportConfig, model: Any = None, model_path: str | None = No
                 "maneuver_max_norm_error_compressed": rk4["error_compressed"]["max"],
                 "maneuver_speedup_rk45": man["rk45"]["speedup"] if man.get("rk45") else None,
                 "maneuver_speedup_compressed_rk45": man["rk45"]["speedup_compressed"] if man.get("rk45") else None,
-                "maneuver_compression_tol": m2.compression_tol,
+                "maneuver_compression_tol": man["compressed_model"]["compression_tol"],
             })
             out["timings_s"]["maneuver"] = time.perf_counter() - t
         if "truncation" in cfg.studies:
@@ -261,15 +280,24 @@ def claims(res: dict[str, Any]) -> list[dict[str, str]]:
                              f"{low['tolerance']:g} (Legendre basis: few exact zeros)",
                      "verdict": "differs: our basis has no structural zeros" if
                      low["coef_entries"] > 0.9 * dense["coef_entries"] else "consistent"})
-        sel = cp.get("selected")
-        ours = (f"selected tolerance {sel['tolerance']:g}: {sel['n_terms_active']} terms, "
-                f"time x{sel['time_vs_dense']:.2f} of dense, eq. 16 max {_pct(sel['eq16_max'])}"
-                if sel else "no tolerance met the test-NRMSE bound")
+        ratio = None
+        if man:
+            r4 = man["rk4"]
+            ratio = r4["rom_compressed_s"] / r4["rom_s"]
+            ours = (f"compressed model (tolerance {man['compressed_model']['compression_tol']:g}, "
+                    f"{man['compressed_model']['n_terms_active']} terms): time x{ratio:.2f} of dense, "
+                    f"eq. 16 max {_pct(r4['error_compressed']['max'])} vs {_pct(r4['error']['max'])}")
+            worse = (r4["error_compressed"]["max"] or math.inf) > max(2 * (r4["error"]["max"] or 0),
+                                                                    TARGETS["max_norm_error"])
+        else:
+            ours, worse = "", False
         if done:
-            ours += f"; runs reached 3 s up to tolerance {max(done):g}"
+            ours += f"; sweep runs reached 3 s up to tolerance {max(done):g}"
         rows.append({"claim": "compression speeds the simulation without losing accuracy",
-                     "paper": "-22% time below 1e-8; not integrable above 1e-6", "ours": ours,
-                     "verdict": "consistent" if sel and sel["time_vs_dense"] < 0.9 else "see text"})
+                     "paper": "-22% time below 1e-8 (13.5 s vs 17.2 s); not integrable above 1e-6",
+                     "ours": ours,
+                     "verdict": "consistent" if ratio is not None and ratio < 0.9 and not worse
+                     else "see text"})
     return rows
 
 
@@ -400,6 +428,17 @@ def write_markdown(res: dict[str, Any], path: str | Path, figs: dict[str, str],
     if res.get("model"):
         L.append(f"Model: {res['model']['summary']} (`{res.get('model_path', 'in memory')}`), "
                  f"{res['model'].get('n_train')} training samples.\n")
+        tw = res["model"].get("uncompressed_twin")
+        if tw and tw.get("ok"):
+            L.append(f"The shipped model is compressed (tolerance {tw['compression_tol']:g}); its "
+                     f"uncompressed twin ({tw['n_terms']} terms) was retrained from the training config "
+                     f"stored in it (same seed and samples) in {tw['retrain_s']:.1f} s, and compressing "
+                     f"the twin at that tolerance gives the shipped terms back: "
+                     f"{'yes' if tw['reproduces_terms'] else 'NO'}"
+                     + (f" (coefficients to {tw['max_rel_coef_diff']:.1e} relative)" if tw['reproduces_terms'] else "")
+                     + ". The twin is the *dense* model below, the shipped model the *compressed* one.\n")
+        elif tw:
+            L.append(f"Uncompressed twin not available ({tw.get('reason')}); dense = the model as given.\n")
     L.append("## Paper vs ours\n")
     L.append(_table(["claim", "paper", "ours", "verdict"],
                     [[c["claim"], c["paper"], c["ours"], c["verdict"]] for c in res["claims"]]))
@@ -575,7 +614,11 @@ def _compression_md(cp: dict[str, Any], figs: dict[str, str], base: Path) -> str
     s.append(_table(["tolerance", "columns", "entries", "test NRMSE", "run", "final RMSE [box widths]",
                      "eq. 16 max", "eq. 16 mean", "time [s]", "time / dense", "speedup vs plant"], rows))
     sel = cp.get("selected")
-    if sel:
+    if cp.get("shipped_tolerance"):
+        s.append(f"The shipped model is this sweep's dense model compressed at "
+                 f"{cp['shipped_tolerance']:g} (its training config); it is the headline compressed "
+                 "model.\n")
+    elif sel:
         s.append(f"Selected for the headline: tolerance {sel['tolerance']:g} (largest with test NRMSE <= "
                  f"{cp['config']['select_nrmse']:g}).\n")
     s.append(_img(figs, "fig16", base, "Figure 16"))
@@ -625,8 +668,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--model", help="model file (default: the shipped IC3X model)")
     ap.add_argument("--studies", default=",".join(STUDIES),
                     help=f"comma-separated subset of {','.join(STUDIES)}")
+    ap.add_argument("--from-json", dest="from_json",
+                    help="do not run: rebuild the plots and the report from this paper.json")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    cmd = "python benchmarks/paper.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    out = Path(a.out)
+    if a.from_json:
+        res = json.loads(Path(a.from_json).read_text())
+        out.mkdir(parents=True, exist_ok=True)
+        figs = write_plots(res, out)
+        res["figures"] = {k: os.path.relpath(v, out) for k, v in figs.items()}
+        (out / "paper.json").write_text(json.dumps(res, indent=1, allow_nan=False))
+        cmd0 = res.get("command", cmd)
+        write_markdown(res, out / "paper-reproduction.md", figs, cmd0)
+        if a.doc:
+            write_markdown(res, a.doc, figs, cmd0)
+        _print_table(res)
+        return 0
     cfg = preset("full" if a.full else "quick")
     cfg.studies = tuple(s.strip() for s in a.studies.split(",") if s.strip())
     try:
@@ -639,11 +698,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"paper.py: {exc}", file=sys.stderr)
         return 2
-    out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    res["command"] = cmd
     figs = write_plots(res, out)
     res["figures"] = {k: os.path.relpath(v, out) for k, v in figs.items()}
-    cmd = "python benchmarks/paper.py " + " ".join(argv if argv is not None else sys.argv[1:])
     text = json.dumps(res, indent=1, allow_nan=False)
     (out / "paper.json").write_text(text)
     if a.json:

@@ -419,11 +419,16 @@ def plot_boundary(result: dict[str, Any], path: str) -> str:
                 ax.plot(m[cen], n[cen], mk, color=col, mfc="none", ls="none")
         fit = cv.get("fit")
         if fit:
-            mm = np.logspace(np.log10(min(result["config"]["m_values"])),
-                             np.log10(max(result["config"]["m_values"])), 50)
+            ok = [q["m"] for q in cv["points"] if q["n_masses"] > 0 and not q["censored"]]
+            mm = np.logspace(np.log10(min(ok)), np.log10(max(ok)), 50)
             ax.plot(mm, fit["a"] * mm ** fit["b"], ls, color=col, lw=1, alpha=0.7,
                     label=f"  fit {fit['a']:.3g} m^{fit['b']:.3f}")
+        mt = np.array([q["m"] for q in cv["points"]], dtype=float)
+        lim = np.array([2 * q["exact_limit_masses"] for q in cv["points"]], dtype=float)
+        pos = lim > 0
+        ax.plot(mt[pos], lim[pos], ":", color=col, lw=0.8, alpha=0.5, drawstyle="steps-post")
     ax.plot([], [], "o", color="gray", mfc="none", ls="none", label="censored (>= cost cap)")
+    ax.plot([], [], ":", color="gray", lw=0.8, label="T <= m limit: max 2n with C(2n+k, k) <= m")
     pm = PAPER_STABILITY
     ax.plot([8192], [pm["states_at_8192"]], "*", color="red", ms=13, ls="none",
             label="paper: 116 states at m = 8192")

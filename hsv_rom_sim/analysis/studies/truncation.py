@@ -8,11 +8,13 @@ the r leading output directions. Two ways to get U:
 * ``refit`` (the paper's "retrained while retaining the 1st through r-th"): draw ``n_train`` LHS
   samples of the model's box, build d d^T and d S^T once (:class:`~hsv_rom_sim.rom.svd_rom.Gram`)
   and solve (:func:`~hsv_rom_sim.rom.svd_rom.solve_svd_rom`) with the model's form, basis, order,
-  polynomial inputs, row scaling and ridge; every r comes from the same solve. ``n_train``
-  defaults to ``train_factor`` x T samples.
+  polynomial inputs, row scaling and ridge; every r comes from the same solve.
 * ``projection`` (cheap): the model's own C projected with U from the SVD of the row-scaled rates
   at ``n_train`` (default 20,000) fresh LHS samples (the shipped file does not store U; fresh
   samples of the same box estimate it).
+* ``auto``: refit when T^2 n_train <= ``auto_max_fit_flops``, else projection.
+
+``n_train`` defaults to the model's own training-set size (else ``train_factor`` x T).
 
 Every truncated model flies the manoeuvre of :mod:`.maneuver` by RK4 (and RK45 where enabled),
 stopped once a state leaves the training box widened by ``guard_rtol`` of its width (RK4:
@@ -58,6 +60,7 @@ class TruncationConfig:
     method: str = "refit"
     n_train: int | None = None
     train_factor: float = 2.0
+    auto_max_fit_flops: float = 3e11
     seed: int = 11
     ranks: tuple[int, ...] | None = None
     repeats: int = 1
@@ -66,8 +69,8 @@ class TruncationConfig:
     sample_chunk: int = 2000
 
     def __post_init__(self) -> None:
-        if self.method not in ("refit", "projection"):
-            raise ValueError(f"method: 'refit' or 'projection', got {self.method!r}")
+        if self.method not in ("refit", "projection", "auto"):
+            raise ValueError(f"method: 'refit', 'projection' or 'auto', got {self.method!r}")
         if self.n_train is not None and not (isinstance(self.n_train, int) and self.n_train >= 2):
             raise ValueError(f"n_train: an integer >= 2 or None, got {self.n_train!r}")
         if not (math.isfinite(self.train_factor) and self.train_factor > 0):
@@ -116,11 +119,15 @@ def truncated_models(model: RomModel, cfg: TruncationConfig, plant: Any = None
     """{r: model retaining r bases} and info (method, n_train, singular values, rank)."""
     plant = plant if plant is not None else load_plant(model.plant_spec)
     T_full = model.basis.n_terms
-    n_train = cfg.n_train or (int(math.ceil(cfg.train_factor * T_full)) if cfg.method == "refit"
-                              else 20_000)
+    n_fit = cfg.n_train or int(model.metrics.get("n_train") or 0) or \
+        int(math.ceil(cfg.train_factor * T_full))
+    method = cfg.method
+    if method == "auto":
+        method = "refit" if float(T_full) ** 2 * n_fit <= cfg.auto_max_fit_flops else "projection"
+    n_train = n_fit if method == "refit" else (cfg.n_train or 20_000)
     t = time.perf_counter()
     models: dict[int, RomModel] = {}
-    if cfg.method == "refit":
+    if method == "refit":
         sol = refit_solution(model, plant, n_train, cfg.seed, cfg.sample_chunk)
         rank, sigma = sol.rank, sol.sigma
         ranks = cfg.ranks or _default_ranks(rank)
@@ -141,7 +148,7 @@ def truncated_models(model: RomModel, cfg: TruncationConfig, plant: Any = None
             P = U[:, :rr] @ U[:, :rr].T
             C = s[:, None] * (P @ (model.coef / s[:, None]))
             models[r] = model_variant(model, coef=C, rank=rr, info={"truncation": "projection"})
-    info = {"method": cfg.method, "n_train": n_train, "rank": int(rank),
+    info = {"method": method, "n_train": n_train, "rank": int(rank),
             "sigma": np.asarray(sigma), "sigma_rel": np.asarray(sigma) / sigma[0],
             "fit_s": time.perf_counter() - t, "n_terms": T_full}
     return models, info
@@ -161,7 +168,7 @@ def run_truncation(model: RomModel, flight: Flight, reference: Any, mcfg: Maneuv
     say = log or (lambda s: None)
     t0 = time.perf_counter()
     models, info = truncated_models(model, cfg, flight.reference.plant)
-    say(f"truncation ({cfg.method}, {info['n_train']} samples, rank {info['rank']}): "
+    say(f"truncation ({info['method']}, {info['n_train']} samples, rank {info['rank']}): "
         f"fit {info['fit_s']:.1f}s")
     names = model.state_names
     width = flight.state_box_width
