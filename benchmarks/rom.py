@@ -64,6 +64,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write the figures to this JSON file")
     ap.add_argument("--n-test", type=int, default=2000, help="fresh LHS testing points")
     ap.add_argument("--no-pysindy", action="store_true")
+    ap.add_argument("--forms-study", action="store_true",
+                    help="also fit 1step, 2step_literal and 2step_exact at the config's orders on "
+                         "n_train samples and report each test NRMSE (IC3X: ~2 min more)")
     args = ap.parse_args(argv)
     out: dict = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
                  "numpy": np.__version__, "config": str(args.config)}
@@ -190,6 +193,20 @@ def main(argv=None) -> int:
             out["pysindy_eval_us"] = median_us(lambda: np.asarray(lib.transform(zn())) @ coef.T, 50)
             out["pysindy_vs_rom_eval"] = out["pysindy_eval_us"] / out["rom_eval_us"]
             del Theta
+
+    # 5. optional: the three forms side by side (the literal 2-step error is reported, not hidden)
+    if args.forms_study:
+        fc = load_train_config(args.config)
+        fc.executor = cfg.executor
+        fc.forms = ("1step", "2step_literal", "2step_exact")
+        fc.sample_budget = fc.n_train
+        fc.compression_tol = 0.0
+        t = time.perf_counter()
+        fr = train(fc)
+        out["forms_study_s"] = time.perf_counter() - t
+        out["forms_study"] = [c.to_dict() for c in fr.candidates]
+        for c in fr.candidates:
+            print(f"  forms study: {c.label():32s} test NRMSE max {c.nrmse_max:.3e} (n_train {c.n_train})")
 
     rows = [("train_samples", "{:d}"), ("fit_s", "{:.2f}"), ("test_nrmse_max", "{:.3e}"),
             ("rom_eval_us", "{:.2f}"), ("plant_eval_us", "{:.1f}"), ("rom_speedup", "{:.1f}"),

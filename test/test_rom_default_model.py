@@ -6,7 +6,7 @@ import pytest
 
 from hsv_rom_sim import metrics
 from hsv_rom_sim.rom.model_file import default_model_path, load_model, read_header
-from hsv_rom_sim.rom.training import config_hash, load_train_config, train
+from hsv_rom_sim.rom.training import load_train_config, train, training_hash
 from hsv_rom_sim.sampling import latin_hypercube
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "train_ic3x.yaml"
@@ -33,7 +33,7 @@ def test_default_model_is_shipped_in_the_package_and_small():
 
 def test_default_model_comes_from_the_committed_config(model, plant):
     cfg = load_train_config(CONFIG)
-    assert model.info["config_hash"] == config_hash(cfg.hashed())
+    assert model.info["config_hash"] == training_hash(cfg)
     assert model.metrics["n_train"] <= 27_000
     load_model(expect_plant=plant)                                   # same plant configuration
 

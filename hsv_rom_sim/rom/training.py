@@ -39,7 +39,7 @@ from .svd_rom import FORMS, Gram, RomModel, compress, n_outputs, predict_rates, 
     solve_svd_rom
 
 __all__ = ["TrainConfig", "TrainProgress", "TrainResult", "Candidate", "train", "load_train_config",
-           "segment_jacobians", "input_influence", "config_hash", "canonical_json"]
+           "segment_jacobians", "input_influence", "config_hash", "canonical_json", "training_hash"]
 
 _KEYS = {"plant", "plant_args", "ranges", "ranges_file", "forms", "orders", "basis", "ranks",
          "poly_inputs", "influence_tol", "influence_samples", "compression_tol",
@@ -343,6 +343,16 @@ def resolve_training_box(plant: Plant, cfg: TrainConfig) -> SampleBox:
     return resolve_box(plant, {"ranges": cfg.ranges, "ranges_file": cfg.ranges_file}, base)
 
 
+def training_hash(cfg: TrainConfig, plant: Plant | None = None, box: SampleBox | None = None) -> str:
+    """sha256 of what determines a trained model: the config's model fields, the plant spec and
+    the resolved training box (so an edited ranges file changes it too)."""
+    if plant is None:
+        plant = load_plant(cfg.plant, **cfg.plant_args)
+    if box is None:
+        box = resolve_training_box(plant, cfg)
+    return config_hash({**cfg.hashed(), "plant_spec": plant.spec(), "box": box.to_dict()})
+
+
 # --- the loop --------------------------------------------------------------------------------
 
 def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = None,
@@ -475,10 +485,14 @@ def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = N
                     A_, B_ = new.A, new.B
                 else:
                     k = min(cfg.influence_samples, len(new))
-                    from ..sampling.complex_step import jacobians
-                    A_, B_ = jacobians(plant, new.X[:k], new.U[:k])
-                    ok = np.all(np.isfinite(A_.reshape(k, -1)), 1) & np.all(np.isfinite(B_.reshape(k, -1)), 1)
-                    A_, B_ = A_[ok], B_[ok]
+                    jac = evaluate_points(plant, new.X[:k], new.U[:k], "jacobians",
+                                          chunk_size=cfg.sample_chunk, executor="serial")
+                    for fp in jac.failed:
+                        say(f"influence Jacobians: left out {fp}")
+                    if len(jac) == 0:
+                        raise RuntimeError("influence Jacobians failed at every point; give "
+                                           "poly_inputs explicitly")
+                    A_, B_ = jac.A, jac.B
                 infl = input_influence(A_, B_, box.half_width, _metrics.normalizers(new.Xdot))
                 influence = {nm: float(v) for nm, v in zip(names, infl)}
                 poly = tuple(nm for nm, v in zip(names, infl) if v > cfg.influence_tol)
@@ -598,7 +612,7 @@ def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = N
         "candidates": [c_.to_dict() for c_ in candidates],
     }
     model.info = {
-        "config": cfg.hashed(), "config_hash": config_hash(cfg.hashed()),
+        "config": cfg.hashed(), "config_hash": training_hash(cfg, plant, box),
         "plant_hash": config_hash(plant.spec()), "seed": cfg.seed, "influence": influence,
         "dropped_inputs": [v for v in names if v not in poly], "compression_scale": cfg.compression_scale,
         "output_scaling": cfg.output_scaling, "solver": cfg.solver, "ridge": cfg.ridge,

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["main", "build_parser", "config_from_args", "RosProgress"]
+__all__ = ["main", "build_parser", "config_from_args", "find_config", "RosProgress"]
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNCONVERGED = 0, 1, 2, 3
 
@@ -83,7 +83,7 @@ def config_from_args(args: argparse.Namespace):
     if args.workers is not None:
         over["executor"] = "serial" if args.workers == 1 else {"type": "local", "workers": args.workers}
     if args.config:
-        cfg = load_train_config(args.config, over)
+        cfg = load_train_config(find_config(args.config), over)
     else:
         if "plant" not in over:
             raise ValueError("give --config PATH or --plant SPEC")
@@ -91,6 +91,20 @@ def config_from_args(args: argparse.Namespace):
     if over.get("n_train") and "sample_budget" not in over and cfg.sample_budget < cfg.n_train:
         cfg.sample_budget = cfg.n_train
     return cfg
+
+
+def find_config(name: str) -> Path:
+    """``name`` as given if it exists, else ``config/<name>`` of the source tree or of the
+    installed package share (``ros2 run hsv_rom_sim train_node --config train_ic3x.yaml``)."""
+    p = Path(name)
+    if p.exists() or p.parent != Path("."):
+        return p
+    candidates = [Path(__file__).resolve().parents[2] / "config" / p.name,
+                  Path(sys.prefix) / "share" / "hsv_rom_sim" / "config" / p.name]
+    for c in candidates:
+        if c.exists():
+            return c
+    return p
 
 
 class RosProgress:
