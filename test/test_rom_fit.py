@@ -128,3 +128,27 @@ def test_literal_two_step_is_j_times_x_and_exact_two_step_is_f():
     exact = predict_rates("2step_exact", sample_matrix("2step_exact", A=Ab, B=Bb), X, U, x0, u0, f0)
     np.testing.assert_allclose(exact, plant.f(X, U), atol=1e-12)
     assert np.abs(lit - plant.f(X, U)).max() > 0.1
+
+
+@pytest.mark.parametrize("form,order", [("1step", 3), ("2step_literal", 2), ("2step_exact", 2)])
+def test_single_point_batch_and_pickled_evaluation_agree(form, order):
+    import pickle
+    cfg = TrainConfig(plant="chain", plant_args={"n_masses": 2, "order": 3}, forms=(form,),
+                      orders=(order,), n_train=300, n_test=100, sample_budget=300, tolerance=1.0,
+                      compression_tol=1e-6, seed=2)
+    m = train(cfg).model
+    P = latin_hypercube(m.box, 2500, 3)                          # > one batch chunk of 2,048
+    X, U = P[:, :4], P[:, 4:]
+    batch = m.rates(X, U)
+    single = np.array([m.rate(X[i], U[i]) for i in range(0, 2500, 97)])
+    np.testing.assert_allclose(single, batch[::97], rtol=1e-12, atol=1e-12)
+    m2 = pickle.loads(pickle.dumps(m))                            # e.g. to Monte Carlo workers
+    np.testing.assert_array_equal(m2.rates(X[:50], U[:50]), batch[:50])
+    np.testing.assert_allclose(m2.rate(X[0], U[0]), batch[0], rtol=1e-12, atol=1e-12)
+    if form != "1step":
+        A, B = m.state_matrices(X[:5], U[:5])
+        w0 = np.r_[m.x0, m.u0] if form == "2step_exact" else np.zeros(5)
+        pred = np.einsum("kij,kj->ki", A, X[:5] - w0[:4]) + np.einsum("kij,kj->ki", B, U[:5] - w0[4:]) + m.f0
+        np.testing.assert_allclose(pred, batch[:5], atol=1e-12)
+    with pytest.raises(ValueError, match=r"X must be \(N, 4\)"):
+        m.rates(X[:, :3], U)
