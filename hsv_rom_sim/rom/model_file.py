@@ -50,7 +50,7 @@ class ModelFileError(ValueError):
 def package_version() -> str:
     """The installed hsv_rom_sim version, or 'unknown'."""
     try:
-        from importlib.metadata import PackageNotFoundError, version
+        from importlib.metadata import version
         return version("hsv_rom_sim")
     except Exception:  # noqa: BLE001 - not installed (source tree on sys.path)
         return "unknown"
