@@ -270,7 +270,10 @@ class BagWriter:
             self.stats.messages_written += 1
             t0 = time.perf_counter()
             # the library closes and writes the chunk itself once it exceeds chunk_size
-            self._call(self._mcap.add_message, t.channel_id, lt, data, pt, sequence)
+            try:
+                self._mcap.add_message(t.channel_id, lt, data, pt, sequence)
+            except OSError as exc:
+                self._fail(exc)
             if self._offset != self._durable_offset:
                 self._after_library_write(t0)
             elif time.monotonic() - self._chunk_opened >= self.flush_period_s:
