@@ -1,5 +1,5 @@
 # sim_node parameters (ros2 run hsv_rom_sim sim_node --ros-args --params-file config/sim.yaml).
-# The values are the node's defaults; test_node_config keeps this file and the code equal.
+# The values are the node's defaults; test_node_realtime keeps this file and the code equal.
 # Units: SI, degrees only where a name says _deg. Override single states of the trim with
 #   initial_state: {q: 0.01, theta: 0.09}   (SI: m, m/s, rad, rad/s)
 sim_node:
@@ -28,4 +28,5 @@ sim_node:
     start_paused: false                   # start paused (use ~/step or ~/pause false)
     max_catchup_s: 0.5                    # sim time caught up back to back after a stall; beyond it steps are missed
     spin_us: 200.0                        # busy-wait before each deadline [us] (lower lateness, more CPU)
+    stepper_priority: 0                   # SCHED_FIFO priority 1-99 of the stepping process (needs CAP_SYS_NICE); 0 = normal
     timing_log: ""                        # write per-step timings (.npz) here at exit

@@ -13,7 +13,13 @@ from test_node_harness import REPO, Listener, use_own_domain
 from hsv_rom_sim.ros.maneuver_node import build_schedule, load_config
 from hsv_rom_sim.sim.maneuvers import Doublet, SineSweep, Step, TopHat, paper_pitch_tophat
 
-use_own_domain(37)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _own_domain():
+    """This module's nodes in their own ROS domain (set at run time, not at collection)."""
+    use_own_domain(37)
+
 DEG = math.pi / 180
 
 

@@ -13,7 +13,13 @@ import pytest
 
 from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain
 
-use_own_domain(23)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _own_domain():
+    """This module's nodes in their own ROS domain (set at run time, not at collection)."""
+    use_own_domain(23)
+
 pytestmark = pytest.mark.ros
 
 rclpy = pytest.importorskip("rclpy")

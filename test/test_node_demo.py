@@ -8,7 +8,13 @@ import pytest
 
 from test_node_harness import REPO, use_own_domain
 
-use_own_domain(63)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _own_domain():
+    """This module's nodes in their own ROS domain (set at run time, not at collection)."""
+    use_own_domain(63)
+
 pytestmark = pytest.mark.ros
 
 

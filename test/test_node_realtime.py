@@ -13,7 +13,13 @@ from test_node_harness import REFERENCE, REPO, Listener, model_params, start_nod
 
 from hsv_rom_sim.ros.sim_node import DEFAULTS, ParameterError, validate_config
 
-use_own_domain(51)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _own_domain():
+    """This module's nodes in their own ROS domain (set at run time, not at collection)."""
+    use_own_domain(51)
+
 
 
 # --- parameters (no ROS) --------------------------------------------------------------------

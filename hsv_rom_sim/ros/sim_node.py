@@ -87,6 +87,7 @@ DEFAULTS: dict[str, Any] = {
     "start_paused": False,
     "max_catchup_s": 0.5,             # catch up at most this much sim time after a stall
     "spin_us": 200.0,                 # busy-wait this long before each deadline
+    "stepper_priority": 0,            # > 0: SCHED_FIFO priority of the stepping process
     "timing_log": "",                 # .npz of per-step timings written at exit (benchmarks)
 }
 
@@ -115,6 +116,7 @@ DESCRIPTIONS = {
     "start_paused": "start paused (use ~/step or ~/pause false)",
     "max_catchup_s": "sim time caught up back to back after a stall; beyond it steps are missed",
     "spin_us": "busy-wait before each deadline [us] (lower lateness, more CPU)",
+    "stepper_priority": "SCHED_FIFO priority 1-99 of the stepping process (needs CAP_SYS_NICE); 0 = normal",
     "timing_log": "write per-step timings (.npz) here at exit",
 }
 
@@ -158,6 +160,7 @@ class SimConfig:
     start_paused: bool
     max_catchup_s: float
     spin_us: float
+    stepper_priority: int
     timing_log: str
     initial_state: dict[str, float] = field(default_factory=dict)
 
@@ -212,6 +215,12 @@ def validate_config(raw: Mapping[str, Any]) -> SimConfig:
     dur = _num("duration_s", v["duration_s"], 0.0, 1e7)
     catch = _num("max_catchup_s", v["max_catchup_s"], 0.0, 60.0)
     spin = _num("spin_us", v["spin_us"], 0.0, 10000.0)
+    prio = v["stepper_priority"]
+    if isinstance(prio, bool) or not isinstance(prio, int) or not 0 <= prio <= 99:
+        raise ParameterError(f"parameter stepper_priority: must be an integer in [0, 99], got {prio!r}")
+    if prio and rtf == 0:
+        raise ParameterError("parameter stepper_priority: a real-time priority with real_time_factor 0 "
+                             "(as fast as possible) would starve the host; use 0")
     ign = v["envelope_ignore"]
     if isinstance(ign, str) or not all(isinstance(s, str) for s in ign):
         raise ParameterError(f"parameter envelope_ignore: expected a list of names, got {ign!r}")
@@ -238,7 +247,7 @@ def validate_config(raw: Mapping[str, Any]) -> SimConfig:
         envelope_policy=v["envelope_policy"], envelope_tolerance=tol, envelope_ignore=ign,
         record=v["record"], bag_directory=v["bag_directory"], bag_name=name,
         diagnostics_rate_hz=diag, duration_s=dur, start_paused=v["start_paused"],
-        max_catchup_s=catch, spin_us=spin, timing_log=v["timing_log"],
+        max_catchup_s=catch, spin_us=spin, stepper_priority=prio, timing_log=v["timing_log"],
         initial_state={k: float(x) for k, x in init.items()})
 
 
@@ -446,12 +455,18 @@ def _make_node_class():
                 self._start_stepper()
                 self._make_inputs()
                 self._setup_recording()
+                self._finish_setup()
             except BaseException:
                 self.close()
                 raise
+
+        def _finish_setup(self) -> None:
+            cfg = self.cfg
+            spec = dynamics_spec(cfg)
             self._diag_window: list[np.ndarray] = []
             self._diag_t = (time.monotonic(), None, None)    # wall, sim t, epoch
             self._published = 0
+            self._skipped = 0
             self._last_t = 0.0
             self._status_seen = S.Status.RUNNING
             period = 1.0 / max(cfg.publish_rate_hz * max(cfg.real_time_factor, 1e-9), 1.0) \
@@ -464,7 +479,7 @@ def _make_node_class():
             self.add_on_set_parameters_callback(self._on_set_parameters)
             self._publish_new(force_all=True)
             self.get_logger().info(
-                f"sim_node: {cfg.plant} {spec.get('model_path') or spec.get('plant')} | "
+                f"sim_node: {cfg.plant} {spec.get('model_path') or _default_model() if cfg.plant == 'rom' else spec.get('model_path') or spec.get('plant')} | "
                 f"{len(self.state_names)} states, inputs {self.input_names} | step {cfg.step_rate_hz:g} Hz, "
                 f"publish {cfg.publish_rate_hz:g} Hz, rtf {cfg.real_time_factor:g} | "
                 f"{'paused' if cfg.start_paused else 'running'}"
@@ -472,8 +487,9 @@ def _make_node_class():
 
         # ---------------------------------------------------------------- parameters
         def _read_parameters(self) -> SimConfig:
-            for k, dv in DEFAULTS.items():
-                self.declare_parameter(k, dv, ParameterDescriptor(description=DESCRIPTIONS[k]))
+            for k, dv in DEFAULTS.items():   # dynamic typing: validate_config checks (1000 = 1000.0)
+                self.declare_parameter(k, dv, ParameterDescriptor(description=DESCRIPTIONS[k],
+                                                                  dynamic_typing=True))
             overrides = dict(getattr(self, "_parameter_overrides", {}) or {})
             init = {}
             unknown = []
@@ -558,7 +574,7 @@ def _make_node_class():
                 max_catchup_steps=int(math.ceil(cfg.max_catchup_s * cfg.step_rate_hz)),
                 start_paused=cfg.start_paused,
                 max_steps=int(round(cfg.duration_s * cfg.step_rate_hz)), spin_us=cfg.spin_us,
-                timing_log=cfg.timing_log)
+                timing_log=cfg.timing_log, priority=cfg.stepper_priority)
             self.proc = S.start_stepper(scfg)
             try:
                 S.wait_ready(self.shared, self.proc, timeout_s=120.0)
@@ -721,6 +737,10 @@ def _make_node_class():
                 sel = rows
             else:
                 sel = rows[(rows[:, S.C_K].astype(np.int64) % self.cfg.decimation) == 0]
+                if self.cfg.real_time_factor == 0 and sel.shape[0] > 1:
+                    # as fast as possible: publish the newest grid state per tick, not a backlog
+                    self._skipped += sel.shape[0] - 1
+                    sel = sel[-1:]
             for row in sel:
                 self._publish_record(row)
 
@@ -870,6 +890,7 @@ def _make_node_class():
                 K(key="steps", value=str(cnt["steps"])),
                 K(key="published_states", value=str(self._published)),
                 K(key="ring_dropped", value=str(self.shared.dropped)),
+                K(key="skipped_states_afap", value=str(self._skipped)),
             ]
             env_st, env_steps = self.shared.envelope_status()
             env = DiagnosticStatus(name="sim_node: envelope", hardware_id="hsv_rom_sim")
@@ -949,6 +970,8 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         try:
             node = SimNode()
+        except KeyboardInterrupt:
+            return 0                    # stopped while starting (SIGINT): nothing to finish
         except ParameterError as exc:
             rclpy.logging.get_logger("sim_node").error(str(exc))
             return 2

@@ -42,6 +42,7 @@ from typing import Any, Sequence
 import numpy as np
 
 __all__ = ["Layout", "StepperConfig", "SharedSim", "Op", "Status", "sleep_until", "floor_loop",
+           "set_realtime_priority",
            "run_stepper", "start_stepper", "wait_ready", "main"]
 
 
@@ -138,14 +139,36 @@ class StepperConfig:
     spin_us: float = 200.0
     timing_log: str = ""            # .npz with per-step k, step_us, lateness_us at exit
     parent_pid: int = 0
+    priority: int = 0               # > 0: SCHED_FIFO at this priority (real-time runs only)
+    warm_cache: bool = True         # one throw-away model evaluation in each busy-wait
 
 
-def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns) -> int:
-    """Sleep to ``spin_ns`` before the deadline, busy-wait the rest; returns the time reached."""
+def set_realtime_priority(priority: int) -> str | None:
+    """SCHED_FIFO at ``priority`` (1..99) for this process; returns an error text or None."""
+    if priority <= 0:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return None
+    except (AttributeError, PermissionError, OSError) as exc:
+        return f"cannot set SCHED_FIFO priority {priority}: {exc}"
+
+
+def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns,
+                warm: Any = None) -> int:
+    """Sleep to ``spin_ns`` before the deadline, busy-wait the rest; returns the time reached.
+
+    ``warm`` (optional callable) runs once at the start of the busy-wait when at least half of
+    it is left: a throw-away model evaluation there brings the model's arrays back into the
+    caches the sleep let other processes evict, so the real step that follows runs warm.
+    """
     now = clock()
     rem = deadline_ns - now
     if rem > spin_ns:
         time.sleep((rem - spin_ns) * 1e-9)
+        now = clock()
+        if warm is not None and deadline_ns - now > spin_ns // 2:
+            warm()
     now = clock()
     while now < deadline_ns:
         now = clock()
@@ -153,12 +176,22 @@ def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns) -> i
 
 
 def floor_loop(rate_hz: float, seconds: float, spin_us: float = 200.0,
-               max_catchup_steps: int | None = None) -> dict[str, Any]:
+               max_catchup_steps: int | None = None, priority: int = 0) -> dict[str, Any]:
     """The host's floor: the stepper's pacing with no model and no ROS, for ``seconds``.
 
-    Same absolute schedule, sleep-until and bounded catch-up as :func:`run_stepper`; returns
-    lateness_us (array), missed and the loop's rtf (ticks x period / wall time).
+    Same absolute schedule, sleep-until and bounded catch-up as :func:`run_stepper` (and the
+    same scheduling ``priority``, restored afterwards); returns lateness_us (array), missed
+    steps, ticks and wall time.
     """
+    if priority > 0:
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        err = set_realtime_priority(priority)
+        if err:
+            raise PermissionError(err)
+        try:
+            return floor_loop(rate_hz, seconds, spin_us, max_catchup_steps, 0)
+        finally:
+            os.sched_setscheduler(0, before[0], before[1])
     period = int(round(1e9 / rate_hz))
     spin = int(spin_us * 1000)
     catch = max_catchup_steps if max_catchup_steps is not None else int(0.5 * rate_hz)
@@ -389,7 +422,7 @@ def run_stepper(cfg: StepperConfig) -> int:
         row[C_LATE_US] = late_us
         row[C_CMDSEQ] = cmdseq
         st = sim.env_status
-        nout = int(np.count_nonzero(st))
+        nout = sim.n_outside
         row[C_NOUT] = nout
         row[sx] = sim.x
         row[sf] = sim.fins
@@ -428,6 +461,10 @@ def run_stepper(cfg: StepperConfig) -> int:
     def on_term(signum: int, frame: Any) -> None:
         sig["stop"] = True
 
+    if cfg.priority > 0 and rtf > 0:
+        err = set_realtime_priority(cfg.priority)
+        if err:
+            print(f"stepper: {err}; running at normal priority", file=sys.stderr, flush=True)
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the terminal's Ctrl-C is the node's to handle
 
@@ -444,6 +481,8 @@ def run_stepper(cfg: StepperConfig) -> int:
     status_of = {int(StepStatus.HELD): Status.HELD, int(StepStatus.STOPPED): Status.STOPPED,
                  int(StepStatus.DIVERGED): Status.DIVERGED}
     max_steps = int(cfg.max_steps)
+    rate_fn = dyn.rate
+    warm = (lambda: rate_fn(sim.x, sim.fins)) if cfg.warm_cache else None
     while True:
         # --- control requests ---------------------------------------------------------------
         req = ctl[REQ_SEQ]
@@ -509,7 +548,7 @@ def run_stepper(cfg: StepperConfig) -> int:
         if period:
             deadline = t0 + j * period
             if now < deadline:
-                now = sleep_until(deadline, spin, clock)
+                now = sleep_until(deadline, spin, clock, warm)
             late = now - deadline
             behind = late // period
             if behind > catch:                  # too far behind: give up the oldest slots

@@ -5,7 +5,7 @@ to new positions:
 
     target  = clip(cmd, -L, L)                                  position limit L [rad]
     desired = fins + (target - fins) (1 - exp(-dt / tau))       exact ZOH step of tau dd/dt = target - d
-    new     = clip(fins + clip(desired - fins, -R dt, R dt), -L, L)   rate limit R [rad/s]
+    new     = fins + clip(desired - fins, -R dt, R dt)            rate limit R [rad/s]
 
 ``tau = 0`` is an ideal (instantaneous) actuator; ``L = inf`` or ``R = inf`` switch a limit off.
 The fixed-step simulator applies this update first and then holds the new fin positions over
@@ -95,23 +95,25 @@ class FinActuator:
     def limit(self, cmd: np.ndarray) -> np.ndarray:
         """Commands clipped to the position limit (..., m)."""
         L = self.position_limit_rad
-        return np.clip(cmd, -L, L) if math.isfinite(L) else np.asarray(cmd, dtype=float)
+        cmd = np.asarray(cmd, dtype=float)
+        return np.minimum(np.maximum(cmd, -L), L) if math.isfinite(L) else cmd
 
     def step(self, fins: np.ndarray, cmd: np.ndarray, dt: float) -> np.ndarray:
-        """Fin positions after one step of ``dt`` seconds; fins, cmd (..., m) rad, broadcast."""
+        """Fin positions after one step of ``dt`` seconds; fins, cmd (..., m) rad, broadcast.
+
+        The new position lies between the old one and the limited target, so fins inside the
+        position limit stay inside it (fins that start outside move toward it).
+        """
         fins = np.asarray(fins, dtype=float)
-        target = self.limit(cmd)
+        delta = self.limit(cmd) - fins
         tau = self.time_constant_s
         if tau > 0.0:
-            delta = (target - fins) * (-math.expm1(-dt / tau))
-        else:
-            delta = target - fins
+            delta *= -math.expm1(-dt / tau)
         R = self.rate_limit_rad_s
         if math.isfinite(R):
-            delta = np.clip(delta, -R * dt, R * dt)
-        new = fins + delta
-        L = self.position_limit_rad
-        return np.clip(new, -L, L) if math.isfinite(L) else new
+            r = R * dt
+            delta = np.minimum(np.maximum(delta, -r), r)
+        return fins + delta
 
     def derivative(self, fins: np.ndarray, cmd: np.ndarray) -> np.ndarray:
         """Continuous-time fin rate (..., m) for adaptive integration (needs tau > 0).

@@ -69,7 +69,15 @@ class Envelope:
                           np.array(rows_s, dtype=np.intp),
                           np.array([u_idx[names[i]] for i in rows_u], dtype=np.intp),
                           np.array(rows_u, dtype=np.intp))
-        self._values = np.zeros(len(names))
+        # bounds over the whole [states, inputs] vector (+-inf where unchecked) for the fast test
+        n_s, n_u = len(state_names), len(input_names)
+        self._lo_all = np.full(n_s + n_u, -np.inf)
+        self._hi_all = np.full(n_s + n_u, np.inf)
+        self._lo_all[self._ix.state_cols] = self.lo[self._ix.state_rows]
+        self._hi_all[self._ix.state_cols] = self.hi[self._ix.state_rows]
+        self._lo_all[n_s + self._ix.input_cols] = self.lo[self._ix.input_rows]
+        self._hi_all[n_s + self._ix.input_cols] = self.hi[self._ix.input_rows]
+        self._n_s = n_s
 
     @property
     def dim(self) -> int:
@@ -88,6 +96,11 @@ class Envelope:
         """int8 (..., d): -1 below lo, 0 inside, +1 above hi (NaN counts as above)."""
         v = self.values(x, u)
         return (~(v <= self.hi)).astype(np.int8) - (v < self.lo).astype(np.int8)
+
+    def inside_point(self, x: np.ndarray, u: np.ndarray) -> bool:
+        """Fast single-point test: x (n,), u (m,) inside (NaN in a checked variable is outside)."""
+        w = np.concatenate((x, u))
+        return bool((w >= self._lo_all).all() and (w <= self._hi_all).all())
 
     def inside(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | bool:
         """True where every checked variable is inside (NaN is outside); shape (...)."""

@@ -77,7 +77,8 @@ class FixedStepSim:
     x0 (n,), fins0 (m,): initial state and fin positions [SI].
     envelope: optional :class:`Envelope`; its policy decides what a step that leaves it does.
     Attributes after each step: ``k``, ``t`` (= k dt), ``x``, ``fins``, ``fin_rate`` ((fins_k+1 -
-    fins_k) / dt), ``env_status`` (int8 per envelope variable), ``status``.
+    fins_k) / dt), ``env_status`` (int8 per envelope variable), ``n_outside`` (how many are
+    outside), ``status``.
     """
 
     def __init__(self, rate: RateFn | Any, dt: float, x0: np.ndarray, fins0: np.ndarray,
@@ -106,21 +107,27 @@ class FixedStepSim:
             self.env_status = self.envelope.status(x0, fins0)
         else:
             self.env_status = np.zeros(0, dtype=np.int8)
+        self.n_outside = int(np.count_nonzero(self.env_status))
 
     def step(self, cmd: np.ndarray) -> StepStatus:
         """Advance one step with fin command ``cmd`` (m,) [rad]; returns the step's status."""
         dt = self.dt
         fins = self.actuator.step(self.fins, cmd, dt)
         x = rk4_step(self.rate, self.x, fins, dt)
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x.sum()):          # any NaN or Inf (or overflow) in the state
             self.status = StepStatus.DIVERGED
             return self.status
         status = StepStatus.OK
         env = self.envelope
         if env is not None:
-            st = env.status(x, fins)
-            self.env_status = st
-            if st.any():
+            if env.inside_point(x, fins):
+                if self.n_outside:
+                    self.env_status = np.zeros(env.dim, dtype=np.int8)
+                    self.n_outside = 0
+            else:
+                st = env.status(x, fins)
+                self.env_status = st
+                self.n_outside = int(np.count_nonzero(st))
                 if env.policy == "hold":
                     self.status = StepStatus.HELD
                     return self.status

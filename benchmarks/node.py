@@ -1,0 +1,185 @@
+"""sim_node timing: 500 Hz and 1 kHz on the shipped model against the host's own floor.
+
+    python benchmarks/node.py --json out.json [--seconds 60] [--no-consumer]
+
+For each step rate it first runs the floor (the stepper's own sleep-until pacing with no model
+and no ROS, :func:`hsv_rom_sim.ros.stepper.floor_loop`) for ``--seconds``, then sim_node
+(the full node: stepping process, rclpy process publishing at 100 Hz, a consumer subscribed to
+odom/imu/fin_state/modal_states in this process) for ``--seconds`` of sim time, and reads the
+stepper's per-step timing log:
+
+- step_us_p50/p99: compute time of one step (actuator, RK4 of the ROM, envelope) [us];
+- lateness_us_p50/p90/p99: step start minus its deadline on the absolute schedule [us];
+- missed_steps: schedule slots abandoned (never executed) beyond the catch-up bound;
+- rtf: sim time / wall time of the whole run (first deadline to last step);
+- floor_lateness_us_p50/p90/p99: the same for the bare loop.
+Then ``rtf_max``: sim_node as fast as possible (real_time_factor 0) at the default 500 Hz.
+
+Targets (issue #6): missed_steps 0 and |rtf - 1| <= 0.002 at both rates, step_us_p99 <= 10% of
+the period at 1 kHz, lateness_us_p90 <= 2 x floor p90 + 100 us, rtf_max >= 20. The host is
+shared and pauses processes (up to ~150 ms); compare lateness only with the floor of the same run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from hsv_rom_sim.ros.stepper import floor_loop  # noqa: E402
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q)) if a.size else float("nan")
+
+
+class Consumer:
+    """A subscriber to the node's state topics (the load a real consumer adds)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import Imu, JointState
+        self.rclpy = rclpy
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("bench_consumer", context=self.ctx)
+        self.count = {"/odom": 0, "/imu": 0, "/fin_state": 0, "/modal_states": 0}
+        for t, cls in (("/odom", Odometry), ("/imu", Imu), ("/fin_state", JointState),
+                       ("/modal_states", JointState)):
+            self.node.create_subscription(cls, t, lambda m, t=t: self._inc(t), 10)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.stop = False
+        self.th = threading.Thread(target=self._spin, daemon=True)
+        self.th.start()
+
+    def _inc(self, t: str) -> None:
+        self.count[t] += 1
+
+    def _spin(self) -> None:
+        while not self.stop and self.ctx.ok():
+            try:
+                self.ex.spin_once(timeout_sec=0.05)
+            except Exception:   # noqa: BLE001
+                break
+
+    def reset(self) -> None:
+        for k in self.count:
+            self.count[k] = 0
+
+    def close(self) -> None:
+        self.stop = True
+        self.th.join(timeout=5)
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.ctx)
+
+
+def run_node(rate_hz: float, sim_seconds: float, rtf: float, tmp: Path, tag: str, priority: int = 0) -> dict:
+    log = tmp / f"timing_{tag}.npz"
+    cmd = [sys.executable, "-m", "hsv_rom_sim.ros.sim_node", "--ros-args",
+           "-p", f"step_rate_hz:={float(rate_hz)}", "-p", "publish_rate_hz:=100.0",
+           "-p", f"real_time_factor:={float(rtf)}", "-p", f"duration_s:={float(sim_seconds)}",
+           "-p", f"timing_log:={log}", "-p", f"stepper_priority:={priority if rtf > 0 else 0}"]
+    t0 = time.monotonic()
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=sim_seconds / max(rtf, 1.0) * 3 + 120)
+    wall = time.monotonic() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"sim_node failed ({p.returncode}):\n{p.stdout[-3000:]}{p.stderr[-3000:]}")
+    d = np.load(log)
+    su, late = d["step_us"], d["lateness_us"]
+    run_s = (int(d["last_step_ns"]) - int(d["run_start_ns"])) * 1e-9
+    K = int(d["final_k"])
+    return {"step_us_p50": _pct(su, 50), "step_us_p99": _pct(su, 99), "step_us_max": float(su.max()),
+            "lateness_us_p50": _pct(late, 50), "lateness_us_p90": _pct(late, 90),
+            "lateness_us_p99": _pct(late, 99), "lateness_us_max": float(late.max()),
+            "missed_steps": int(d["missed_steps"]), "overruns": int(d["overruns"]), "steps": K,
+            "rtf": K * float(d["dt"]) / run_s if run_s > 0 else float("nan"), "process_wall_s": wall}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of each run (default 60)")
+    ap.add_argument("--rates", type=float, nargs="+", default=[500.0, 1000.0])
+    ap.add_argument("--no-consumer", action="store_true", help="no subscriber in this process")
+    ap.add_argument("--priority", type=int, default=0,
+                    help="SCHED_FIFO priority for the stepper and the floor loop (0 = normal scheduling)")
+    a = ap.parse_args(argv)
+    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + (os.getpid() * 13) % 200))
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from hsv_rom_sim.rom.model_file import default_model_path
+    res: dict = {"seconds": a.seconds, "model": str(default_model_path().name), "priority": a.priority,
+                 "host": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                          "python": platform.python_version(), "loadavg_start": os.getloadavg()},
+                 "rates": {}}
+    consumer = None if a.no_consumer else Consumer()
+    try:
+        with tempfile.TemporaryDirectory() as td:
+            tmp = Path(td)
+            for rate in a.rates:
+                print(f"floor  {rate:6.0f} Hz for {a.seconds:g} s ...", flush=True)
+                fl = floor_loop(rate, a.seconds, priority=a.priority)
+                print(f"node   {rate:6.0f} Hz for {a.seconds:g} s ...", flush=True)
+                if consumer:
+                    consumer.reset()
+                r = run_node(rate, a.seconds, 1.0, tmp, f"{rate:g}", a.priority)
+                fl_late = fl["lateness_us"]
+                r.update({"floor_lateness_us_p50": _pct(fl_late, 50), "floor_lateness_us_p90": _pct(fl_late, 90),
+                          "floor_lateness_us_p99": _pct(fl_late, 99), "floor_missed_steps": fl["missed_steps"]})
+                if consumer:
+                    r["consumer_received"] = dict(consumer.count)
+                res["rates"][f"{rate:g}"] = r
+            afap_s = max(10.0, 5.0 * a.seconds)
+            print(f"node   as fast as possible at 500 Hz for {afap_s:g} s of sim time ...", flush=True)
+            m = run_node(500.0, afap_s, 0.0, tmp, "afap")
+            res["rtf_max"] = m["rtf"]
+            res["afap"] = {"step_us_p50": m["step_us_p50"], "step_us_p99": m["step_us_p99"], "steps": m["steps"]}
+    finally:
+        if consumer:
+            consumer.close()
+    res["host"]["loadavg_end"] = os.getloadavg()
+    # targets
+    tg = {}
+    for key, r in res["rates"].items():
+        rate = float(key)
+        tg[f"{key}_missed_steps_0"] = r["missed_steps"] == 0
+        tg[f"{key}_rtf_within_0.002"] = abs(r["rtf"] - 1.0) <= 0.002
+        tg[f"{key}_lateness_p90_le_2floor_plus_100us"] = r["lateness_us_p90"] <= 2 * r["floor_lateness_us_p90"] + 100
+        if rate == 1000.0:
+            tg["1000_step_p99_le_10pct_period"] = r["step_us_p99"] <= 0.1 * 1e6 / rate
+    tg["rtf_max_ge_20"] = res["rtf_max"] >= 20
+    res["targets"] = tg
+    # table
+    cols = ["step_us_p50", "step_us_p99", "lateness_us_p50", "lateness_us_p90", "lateness_us_p99",
+            "floor_lateness_us_p50", "floor_lateness_us_p90", "floor_lateness_us_p99", "missed_steps",
+            "overruns", "rtf"]
+    print()
+    print(f"{'':24s}" + "".join(f"{k + ' Hz':>14s}" for k in res["rates"]))
+    for c in cols:
+        row = "".join(f"{res['rates'][k][c]:14.4f}" if c == "rtf" else f"{res['rates'][k][c]:14.1f}"
+                      for k in res["rates"])
+        print(f"{c:24s}{row}")
+    print(f"{'rtf_max (500 Hz, AFAP)':24s}{res['rtf_max']:14.1f}")
+    print(f"load average start/end: {res['host']['loadavg_start']} / {res['host']['loadavg_end']}")
+    print("targets: " + ", ".join(f"{k} {'ok' if v else 'MISSED'}" for k, v in tg.items()))
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=2))
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
