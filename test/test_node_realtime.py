@@ -226,3 +226,31 @@ def test_reference_plant_in_the_loop_lockstep():
         np.testing.assert_allclose(got, od.position_enu, rtol=1e-12, atol=1e-12)
     finally:
         lis.close()
+
+
+@pytest.mark.ros
+def test_a_killed_node_loses_at_most_about_a_second_of_the_bag(tmp_path):
+    """SIGKILL (no chance to finish): finished chunks are on disk, flushed at least every 1 s."""
+    from nav_msgs.msg import Odometry
+    from hsv_rom_sim.bag.reader import BagReader
+    lis = Listener("kill_listener")
+    try:
+        lis.listen("/odom", Odometry)
+        p = start_node(model_params() + ["record:=true", f"bag_directory:={tmp_path}", "bag_name:=killed"])
+        try:
+            lis.wait_for(lambda: len(lis.messages("/odom")) > 0 or p.poll() is not None, 90, "odometry")
+            time.sleep(3.0)
+            t_kill = _stamp(lis.messages("/odom")[-1])
+            p.kill()
+            p.wait(10)
+        finally:
+            if p.poll() is None:
+                p.kill()
+        with BagReader(Path(tmp_path) / "killed") as r:
+            assert r.truncated
+            stamps = [_stamp(m.msg) for m in r.messages("/odom")]
+        assert stamps, "nothing of the killed run is on disk"
+        assert stamps[-1] >= t_kill - 1.3, (stamps[-1], t_kill)
+        assert np.all(np.diff(stamps) > 0)
+    finally:
+        lis.close()
