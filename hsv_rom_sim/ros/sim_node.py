@@ -512,7 +512,9 @@ def _make_node_class():
             return validate_config(raw)
 
         def _on_set_parameters(self, params: list) -> Any:
-            names = [p.name for p in params]
+            names = [p.name for p in params if p.name != "use_sim_time"]
+            if not names:       # the node clock only stamps diagnostics; switching it is harmless
+                return SetParametersResult(successful=True)
             return SetParametersResult(successful=False,
                                        reason=f"sim_node parameters are read-only while running ({names}); "
                                               f"restart the node with new values")
