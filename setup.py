@@ -39,6 +39,7 @@ setup(
         'PyYAML>=6',
         'mcap>=1.6',
         'matplotlib>=3.7',
+        'threadpoolctl>=3',
     ],
     extras_require={
         'ros': [
@@ -57,7 +58,7 @@ setup(
             'lz4',
             'zstandard',
         ],
-        'bench': ['pysindy', 'threadpoolctl'],
+        'bench': ['pysindy'],
         'compression': ['lz4', 'zstandard'],
         'dask': ['dask[distributed]'],
     },

@@ -9,12 +9,14 @@ step_rate_hz: 1000         # RK4, as the sim node steps
 decimation: 10             # time series kept every 10 ms
 maneuver: {type: tophat, amplitude_deg: 1.0, start_s: 0.5, width_s: 1.0, duration_s: 3.0}
 dispersions:
-  u:             {dist: normal, sigma: 1.0, unit: m/s, clip: 3}
-  w:             {dist: normal, sigma: 1.0, unit: m/s, clip: 3}
+  u:             {dist: normal, sigma: 0.5, unit: m/s, clip: 3}
+  w:             {dist: normal, sigma: 0.3, unit: m/s, clip: 3}
   q:             {dist: normal, sigma: 0.2, unit: deg/s, clip: 3}
-  theta:         {dist: normal, sigma: 0.05, unit: deg, clip: 3}
+  theta:         {dist: normal, sigma: 0.02, unit: deg, clip: 3}
   eta2:          {dist: uniform, min: -0.0001, max: 0.0001}
-  fin_bias:      {dist: normal, sigma: 0.02, unit: deg, clip: 3}
+  common_fin_bias: {dist: normal, sigma: 0.02, unit: deg, clip: 3}   # pitch-trim error, all fins
+  # fin_bias: {dist: normal, sigma: 0.001, unit: deg}  independent per-fin biases roll and yaw the
+  #   vehicle out of Table 3's narrow lateral box (v +-0.01 m/s) within 0.1 s: such runs are flagged
   command_delay: {dist: uniform, min: 0.0, max: 0.02, unit: s}
   command_scale: {dist: normal, mean: 1.0, sigma: 0.05, clip: 3}
 reference_check: {runs: 0}   # e.g. {runs: 5}: fly 5 random runs on the reference plant and compare

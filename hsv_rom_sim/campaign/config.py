@@ -14,6 +14,7 @@
       w:             {dist: normal, sigma: 0.5, unit: m/s}
       theta:         {dist: uniform, min: -0.05, max: 0.05, unit: deg}
       fin_bias:      {dist: normal, sigma: 0.02, unit: deg}       # every fin, independently
+      common_fin_bias: {dist: normal, sigma: 0.02, unit: deg}     # one bias shared by all fins (pitch)
       fin2:          {dist: normal, sigma: 0.01, unit: deg}       # one fin's bias
       command_delay: {dist: uniform, min: 0.0, max: 0.02, unit: s}
       command_scale: {dist: normal, mean: 1.0, sigma: 0.05}       # manoeuvre amplitude factor
@@ -22,7 +23,8 @@
 
 Distributions: ``normal`` (mean default 0, sigma > 0, optional ``clip`` in sigmas) and
 ``uniform`` (min < max). A state name disperses the initial state about trim; an input name or
-``fin_bias`` adds a constant bias to the fin commands; ``command_delay`` shifts the manoeuvre in
+``fin_bias`` adds a constant bias to the fin commands (independently per fin;
+``common_fin_bias`` one bias shared by all fins, i.e. a pitch-trim error); ``command_delay`` shifts the manoeuvre in
 time (s, >= 0 after sampling); ``command_scale`` scales its amplitude. Mass properties are not
 inputs of a trained ROM, so they cannot be dispersed here (train a model with them as parameters).
 """
@@ -39,7 +41,7 @@ from ..plants.base import USER_UNITS
 
 __all__ = ["Dispersion", "CampaignConfig", "load_campaign_config", "SPECIAL_DISPERSIONS"]
 
-SPECIAL_DISPERSIONS = ("fin_bias", "command_delay", "command_scale")
+SPECIAL_DISPERSIONS = ("fin_bias", "common_fin_bias", "command_delay", "command_scale")
 MASS_PROPERTY_NAMES = ("mass", "mass_kg", "ixx", "iyy", "izz", "cg", "cg_x", "inertia")
 _TOP_KEYS = {"model", "dynamics", "runs", "seed", "sampling", "step_rate_hz", "decimation", "maneuver",
              "dispersions", "reference_check", "output", "envelope_rtol"}
@@ -161,7 +163,7 @@ def load_campaign_config(source: str | Path | Mapping[str, Any],
     if unknown:
         raise ValueError(f"unknown keys {sorted(unknown)} (allowed: {sorted(_TOP_KEYS)})")
     units = dict(units or {})
-    units.update({"fin_bias": "rad", "command_delay": "s", "command_scale": ""})
+    units.update({"fin_bias": "rad", "common_fin_bias": "rad", "command_delay": "s", "command_scale": ""})
     runs = cfg.get("runs", 1000)
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise ValueError(f"runs: must be an integer >= 1, got {runs!r}")

@@ -125,7 +125,11 @@ def plot_campaign(res: CampaignResult, out: Path, units: tuple[str, ...] | None 
             ax.plot(fl.t, med, label="median")
         ax.set_ylabel(f"{name} [{u}]" if u else name)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
+    if valid.any():
+        axes[0].legend(loc="best", fontsize=8)
+    else:
+        axes[0].text(0.5, 0.5, "no run stayed inside the training box", transform=axes[0].transAxes,
+                     ha="center")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(f"Monte Carlo: {int(valid.sum())} of {res.config.runs} runs inside the training box")
     fig.tight_layout()

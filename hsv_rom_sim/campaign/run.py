@@ -14,12 +14,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..metrics import normalized_error
 from ..sampling.lhs import unit_latin_hypercube
 from ..sim.actuator import IDEAL_ACTUATOR, FinActuator
 from ..sim.envelope import Envelope
 from ..sim.integrators import rk4_step_batch
 from ..sim.maneuvers import schedule_from_config
+from ..util.threads import single_blas_thread
 from .config import CampaignConfig
 
 __all__ = ["CampaignResult", "draw_dispersions", "run_campaign", "fly_batch", "FlightBatch"]
@@ -99,21 +99,22 @@ def fly_batch(rates: Callable[[np.ndarray, np.ndarray], np.ndarray], X0: np.ndar
         _note_exits(envelope, X, F, 0.0, left, first_exit, exit_vars)
     t0 = time.perf_counter()
     every = max(1, n_steps // 100)
-    for k in range(n_steps):
-        F = actuator.step(F, command(k, k * dt), dt)
-        Xn = rk4_step_batch(rates, X, F, dt)
-        bad = ~np.all(np.isfinite(Xn), axis=1)
-        if bad.any() or diverged.any():
-            diverged |= bad
-            Xn[diverged] = X[diverged]
-        X = Xn
-        np.maximum(peak, np.abs(X - x_init), out=peak)
-        if envelope is not None:
-            _note_exits(envelope, X, F, (k + 1) * dt, left, first_exit, exit_vars)
-        if (k + 1) % decimation == 0:
-            xs[(k + 1) // decimation], fs[(k + 1) // decimation] = X, F
-        if progress and (k + 1) % every == 0:
-            progress(k + 1, n_steps, "")
+    with single_blas_thread():
+        for k in range(n_steps):
+            F = actuator.step(F, command(k, k * dt), dt)
+            Xn = rk4_step_batch(rates, X, F, dt)
+            bad = ~np.all(np.isfinite(Xn), axis=1)
+            if bad.any() or diverged.any():
+                diverged |= bad
+                Xn[diverged] = X[diverged]
+            X = Xn
+            np.maximum(peak, np.abs(X - x_init), out=peak)
+            if envelope is not None:
+                _note_exits(envelope, X, F, (k + 1) * dt, left, first_exit, exit_vars)
+            if (k + 1) % decimation == 0:
+                xs[(k + 1) // decimation], fs[(k + 1) // decimation] = X, F
+            if progress and (k + 1) % every == 0:
+                progress(k + 1, n_steps, "")
     wall = time.perf_counter() - t0
     return FlightBatch(t=np.arange(T) * decimation * dt, x=xs, fins=fs, final_x=X.copy(), peak_abs_dev=peak,
                        left_box=left, first_exit_s=first_exit, exit_variables=exit_vars, diverged=diverged,
@@ -131,10 +132,29 @@ def _note_exits(env: Envelope, X, F, t, left, first_exit, exit_vars) -> None:
         left |= new
 
 
+def _state_floor(dyn: Any, fraction: float = 1e-3) -> np.ndarray:
+    """Per-state normaliser floor: ``fraction`` of the training box's half-width (0 if not in the box)."""
+    floor = np.zeros(len(dyn.state_names))
+    for j, name in enumerate(dyn.state_names):
+        if name in dyn.box.names:
+            floor[j] = fraction * dyn.box.half_width[dyn.box.index(name)]
+    return floor
+
+
+def trace_errors(x_ref: np.ndarray, x: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Eq. 16 for traces (T, R, n): |x_ref - x| / max(max_t |x_ref|, floor) per run and state.
+
+    The floor (n,) keeps a state whose reference trace is numerically zero (the lateral states of a
+    symmetric pitch manoeuvre, ~1e-16) from turning round-off into a huge normalized error.
+    """
+    peak = np.abs(x_ref).max(axis=0, keepdims=True)
+    return np.abs(x_ref - x) / np.maximum(peak, floor)
+
+
 def _envelope_for(dyn: Any, rtol: float) -> Envelope:
-    used = getattr(dyn, "envelope_variables", None)
-    if used is None and hasattr(dyn, "model"):
-        used = getattr(dyn.model, "envelope_variables", None)
+    # a ROM is only trusted where its polynomial inputs were sampled; other box variables
+    # (e.g. x, y, which enter no rate) are not checked
+    used = getattr(getattr(dyn, "model", None), "poly_inputs", None)
     ignore = [] if used is None else [v for v in dyn.box.names if v not in set(used)]
     return Envelope(dyn.box, dyn.state_names, dyn.input_names, policy="warn", ignore=ignore, rtol=rtol)
 
@@ -151,6 +171,8 @@ def _initial_conditions(cfg: CampaignConfig, dyn: Any, samples: dict[str, np.nda
             bias[:, dyn.input_names.index(name)] += vals
         elif name.startswith("fin_bias:"):
             bias[:, dyn.input_names.index(name.split(":", 1)[1])] += vals
+        elif name == "common_fin_bias":
+            bias += vals[:, None]
     delay = samples.get("command_delay", np.zeros(N))
     scale = samples.get("command_scale", np.ones(N))
     return x0, u0, X0, bias, delay, scale
@@ -190,15 +212,14 @@ def run_campaign(cfg: CampaignConfig, dyn: Any, reference_dyn: Any = None,
         rows = np.sort(np.random.default_rng(cfg.seed + 1).choice(cfg.runs, cfg.reference_runs, replace=False))
         ref = fly_batch(reference_dyn.rates, X0[rows], F0[rows], commands(rows), K, dt, cfg.decimation,
                         _envelope_for(reference_dyn, cfg.envelope_rtol))
-        T, R, n = ref.x.shape
-        # eq. 16 per (run, state) trace: columns of the (T, R n) arrays
-        err = normalized_error(ref.x.reshape(T, R * n), flights.x[:, rows].reshape(T, R * n)).reshape(T, R, n)
+        err = trace_errors(ref.x, flights.x[:, rows], _state_floor(dyn))
         result.reference = {
             "runs": rows.tolist(),
             "wall_s": ref.wall_s,
             "max_norm_error": dict(zip(dyn.state_names, err.max(axis=(0, 1)).tolist())),
             "mean_norm_error": dict(zip(dyn.state_names, err.mean(axis=(0, 1)).tolist())),
             "left_box": ref.left_box.tolist(),
+            "normalizer_floor": dict(zip(dyn.state_names, _state_floor(dyn).tolist())),
             "x": ref.x,
         }
     return result
