@@ -14,6 +14,8 @@ stepper's per-step timing log:
 - rtf: sim time / wall time of the whole run (first deadline to last step);
 - floor_lateness_us_p50/p90/p99: the same for the bare loop.
 Then ``rtf_max``: sim_node as fast as possible (real_time_factor 0) at the default 500 Hz.
+``consumer_received`` counts the states the in-process subscriber got (6001 expected per minute).
+``--priority N`` runs the stepper and the floor loop under SCHED_FIFO N (needs CAP_SYS_NICE).
 
 Targets (issue #6): missed_steps 0 and |rtf - 1| <= 0.002 at both rates, step_us_p99 <= 10% of
 the period at 1 kHz, lateness_us_p90 <= 2 x floor p90 + 100 us, rtf_max >= 20. The host is
@@ -118,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--priority", type=int, default=0,
                     help="SCHED_FIFO priority for the stepper and the floor loop (0 = normal scheduling)")
     a = ap.parse_args(argv)
-    os.environ.setdefault("ROS_DOMAIN_ID", str(1 + (os.getpid() * 13) % 200))
+    # a domain of its own, above the 1-200 the test suite draws from, so no other run's /odom counts
+    os.environ.setdefault("ROS_DOMAIN_ID", str(201 + os.getpid() % 30))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from hsv_rom_sim.rom.model_file import default_model_path
     res: dict = {"seconds": a.seconds, "model": str(default_model_path().name), "priority": a.priority,
