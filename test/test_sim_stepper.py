@@ -4,7 +4,6 @@ import signal
 import time
 
 import numpy as np
-import pytest
 
 from hsv_rom_sim.plants.chain import SpringMassChain
 from hsv_rom_sim.ros import stepper as S
