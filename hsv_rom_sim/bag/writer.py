@@ -40,6 +40,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as _McapWriter
 from mcap.writer import __version__ as _MCAP_VERSION
 
+from ..util.fsio import atomic_write, fsync_directory
 from .qos import normalize_qos, qos_yaml
 from .schemas import SchemaError, get_message_class, normalize_type_name, schema_text
 from .schemas import type_hash as _type_hash
@@ -393,16 +394,8 @@ class BagWriter:
         self._durable_offset = self._offset
 
     def _fsync_dir(self) -> None:
-        if not self._fsync:
-            return
-        try:
-            dfd = os.open(self.directory, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:
-            pass
+        if self._fsync:
+            fsync_directory(self.directory)
 
     def _fail(self, exc: OSError) -> None:
         err = BagWriteError(exc.errno or _errno.EIO, f"writing the bag failed: {exc.strerror or exc}",
@@ -521,11 +514,4 @@ class BagWriter:
     def _write_metadata_yaml(self, complete: bool) -> None:
         text = yaml.safe_dump({"rosbag2_bagfile_information": self._bag_info(complete)},
                               default_flow_style=False, sort_keys=False)
-        tmp = self.metadata_path.with_suffix(".yaml.tmp")
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            if self._fsync:
-                os.fsync(f.fileno())
-        os.replace(tmp, self.metadata_path)
-        self._fsync_dir()
+        atomic_write(self.metadata_path, text.encode("utf-8"), fsync=self._fsync)

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ..util.fsio import atomic_write
 from .run import CampaignResult
 
 __all__ = ["summarize", "write_outputs", "plot_campaign", "PERCENTILES"]
@@ -91,12 +92,9 @@ def write_outputs(res: CampaignResult, out_dir: str | os.PathLike, units: tuple[
     if res.reference is not None:
         arrays["reference_runs"] = np.array(res.reference["runs"])
         arrays["reference_x"] = res.reference["x"]
-    tmp = out / ".runs.npz.tmp"
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-    os.replace(tmp, out / "runs.npz")
+    atomic_write(out / "runs.npz", lambda fh: np.savez(fh, **arrays))
     summary = summarize(res, units)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    atomic_write(out / "summary.json", json.dumps(summary, indent=1).encode())
     figs = plot_campaign(res, out, units) if plots else []
     (out / "report.md").write_text(_markdown(summary, figs))
     return summary

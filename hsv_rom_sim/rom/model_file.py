@@ -31,6 +31,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..plants.base import Plant, SampleBox
+from ..util.fsio import atomic_write
 from .svd_rom import RomModel
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ModelFileError", "save_model", "load_model",
@@ -118,22 +119,7 @@ def save_model(model: RomModel, path: str | os.PathLike) -> Path:
     arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}
     digest = _digest(hbytes, {k: v for k, v in arrays.items() if k != "header"})
     arrays["sha256"] = np.frombuffer(digest.encode(), dtype=np.uint8)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)              # mkstemp makes 0600; a model is shared data
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, lambda fh: np.savez(fh, **arrays))
     return path
 
 

@@ -23,6 +23,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..util.fsio import atomic_write
+
 __all__ = ["SampleStore", "StoreMismatchError", "spec_hash", "atomic_write_bytes"]
 
 FORMAT_VERSION = 1
@@ -43,21 +45,7 @@ def spec_hash(spec: Mapping[str, Any]) -> str:
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a fsync'd temporary file and an atomic rename."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    try:
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    atomic_write(path, data)
 
 
 class SampleStore:
