@@ -38,6 +38,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..plants.base import USER_UNITS
+from ..util.yamlio import read_config
 
 __all__ = ["Dispersion", "CampaignConfig", "load_campaign_config", "SPECIAL_DISPERSIONS"]
 
@@ -154,14 +155,7 @@ class CampaignConfig:
 def load_campaign_config(source: str | Path | Mapping[str, Any],
                          units: Mapping[str, str] | None = None) -> CampaignConfig:
     """Parse a campaign YAML (path) or mapping; ``units`` maps quantity names to SI units."""
-    if isinstance(source, (str, Path)):
-        from ..sampling.config import read_yaml
-        cfg = read_yaml(source)
-    else:
-        cfg = dict(source)
-    unknown = set(cfg) - _TOP_KEYS
-    if unknown:
-        raise ValueError(f"unknown keys {sorted(unknown)} (allowed: {sorted(_TOP_KEYS)})")
+    cfg, _ = read_config(source, _TOP_KEYS)
     units = dict(units or {})
     units.update({"fin_bias": "rad", "common_fin_bias": "rad", "command_delay": "s", "command_scale": ""})
     runs = cfg.get("runs", 1000)

@@ -13,29 +13,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
-
 from ..plants.base import Plant, SampleBox, load_plant
+from ..util.yamlio import read_config, read_yaml
 
 __all__ = ["SamplingConfig", "load_sampling_config", "read_yaml", "resolve_box"]
 
 _KEYS = {"plant", "plant_args", "ranges", "ranges_file", "samples", "seed", "kind", "chunk_size",
          "executor", "store", "test_fraction"}
-
-
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such file") from None
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{p}: not valid YAML: {exc}") from exc
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{p}: expected a mapping at the top level, got {type(data).__name__}")
-    return data
 
 
 def resolve_box(plant: Plant, cfg: Mapping[str, Any], base_dir: Path | None = None) -> SampleBox:
@@ -76,15 +60,7 @@ class SamplingConfig:
 
 def load_sampling_config(source: str | Path | Mapping[str, Any]) -> SamplingConfig:
     """Build a :class:`SamplingConfig` from a YAML path or a mapping; errors name the field."""
-    base_dir = None
-    if isinstance(source, (str, Path)):
-        base_dir = Path(source).parent
-        cfg = read_yaml(source)
-    else:
-        cfg = dict(source)
-    unknown = set(cfg) - _KEYS
-    if unknown:
-        raise ValueError(f"unknown keys {sorted(unknown)} (allowed: {sorted(_KEYS)})")
+    cfg, base_dir = read_config(source, _KEYS)
     if "plant" not in cfg:
         raise ValueError("plant: required (e.g. 'chain', 'ic3x' or 'package.module:Class')")
     args = cfg.get("plant_args") or {}
