@@ -117,3 +117,16 @@ def test_plots_have_titles_and_labels(tmp_path):
         path = fn(res, str(tmp_path / f"{fn.__name__}.png"))
         assert (tmp_path / f"{fn.__name__}.png").stat().st_size > 5000
         assert path.endswith(".png")
+
+
+def test_m_is_skipped_when_its_cap_is_below_a_censored_bound(tmp_path):
+    # 2-step order 2: T = 2n + 1; q m <= 350 caps n at 3 for m = 8, at 2 for m = 16
+    cfg = st.StabilityConfig(spring_orders=(2,), forms=("2step_exact",), m_values=(8, 16),
+                             max_sample_entries=350, t_final_s=2.0, dt_s=0.02)
+    res = st.run_stability(cfg)
+    a, b = res["curves"][0]["points"]
+    assert (a["n_masses"], a["censored"], a["cap_masses"]) == (3, True, 3)
+    assert b["n_masses"] is None and b["evaluations"] == 0 and "lower bound 3" in b["not_evaluated"]
+    assert res["summary"]["not_evaluated_points"] == 1
+    assert res["curves"][0]["fit"] is None
+    st.plot_boundary(res, str(tmp_path / "b.png"))

@@ -332,7 +332,7 @@ def _one_vs_two(st: dict[str, Any]) -> tuple[str, str] | None:
             continue
         two = by[(p, "2step_exact")]
         for m, q in pts.items():
-            if m in two and not q["censored"] and not two[m]["censored"]:
+            if m in two and not q["censored"] and not two[m]["censored"] and q["n_masses"] is not None:
                 n += 1
                 a, b = q["n_masses"], two[m]["n_masses"]
                 more += b > a
@@ -348,7 +348,7 @@ def _efficiency_trend(st: dict[str, Any]) -> tuple[str, str] | None:
     n, e = [], []
     for c in st["curves"]:
         for q in c["points"]:
-            if q["n_masses"] > 0 and q.get("efficiency") is not None:
+            if q["n_masses"] and q.get("efficiency") is not None:
                 n.append(q["n_states"])
                 e.append(q["efficiency"])
     if len(n) < 3:
@@ -423,8 +423,9 @@ def write_markdown(res: dict[str, Any], path: str | Path, figs: dict[str, str],
              f"({res['machine']['processor']}), Python {res['machine']['python']}, numpy "
              f"{res['machine']['numpy']}; total {res['total_s'] / 60:.1f} min. Wall times are medians "
              "of repeats taken in turn in one process on a shared, noisy machine; the paper's "
-             "were on an Intel Xeon E5-2650 2.0 GHz with MATLAB. Every number below is in the JSON "
-             "written next to the figures.\n")
+             "were on an Intel Xeon E5-2650 2.0 GHz with MATLAB. Every number below, and the data of "
+             "every figure, is in the run's `paper.json` (in the `--out` directory; "
+             "`--from-json` rebuilds this report from it).\n")
     if res.get("model"):
         L.append(f"Model: {res['model']['summary']} (`{res.get('model_path', 'in memory')}`), "
                  f"{res['model'].get('n_train')} training samples.\n")
@@ -530,11 +531,16 @@ def _stability_md(st: dict[str, Any], figs: dict[str, str], base: Path) -> str:
         r = [str(m)]
         for c in st["curves"]:
             q = next((q for q in c["points"] if q["m"] == m), None)
-            r.append("" if q is None else f"{q['n_states']}{'+' if q['censored'] else ''} "
-                     f"({2 * q['exact_limit_masses']})")
+            if q is None:
+                r.append("")
+            elif q.get("not_evaluated"):
+                r.append(f"n.e. ({2 * q['exact_limit_masses']})")
+            else:
+                r.append(f"{q['n_states']}{'+' if q['censored'] else ''} ({2 * q['exact_limit_masses']})")
         rows.append(r)
     s.append("Largest stable number of states 2n (in brackets: the T <= m limit, 2 x the largest n "
-             "with C(2n + k, k) <= m; + = censored at the cost cap):\n")
+             "with C(2n + k, k) <= m; + = censored at the cost cap; n.e. = not evaluated, the cap is "
+             "below the censored bound at m/2):\n")
     s.append(_table(head, rows))
     s.append(_table(["curve", "ROM order", "power-law fit (uncensored points)", "R^2", "points",
                      "time [s]"],

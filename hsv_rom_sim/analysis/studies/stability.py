@@ -33,7 +33,8 @@ m^(-1/n) of eq. 15. What "stable" means and how the study is set up here:
   estimated fit flops <= ``max_fit_flops``, sample-matrix entries q m <= ``max_sample_entries``,
   per-rate multiply-adds q T <= ``max_rate_flops`` (q = 2n outputs for 1-step, 2n (2n + 1) for
   2-step). A boundary that reaches its cap is *censored*: reported as ">= cap", left out of the
-  power-law fit.
+  power-law fit; where the cap at m is not above a censored bound found at m / 2, m is not
+  evaluated (stability is assumed monotone in m, as the search start already does).
 """
 from __future__ import annotations
 
@@ -132,10 +133,13 @@ def n_outputs_for(n_masses: int, form: str) -> int:
 
 
 def fit_flops(n_masses: int, spring_order: int, form: str, m: int) -> float:
-    """Rough multiply-add count of one fit: Gram T^2 m, Cholesky T^3 / 3, d S^T T q m, SVD of S."""
+    """Rough cost of one fit in matrix-multiply-equivalent multiply-adds: Gram T^2 m, Cholesky
+    T^3 / 3, d S^T T q m, and the thin SVD of S (q x m, k = min(q, m)): LAPACK's 4 q m k + 8 k^3
+    weighted x5 (measured: one-thread gesdd runs ~5x slower per flop than a matrix product)."""
     T = n_terms_for(n_masses, spring_order, form)
     q = n_outputs_for(n_masses, form)
-    return float(T * T * m + T ** 3 / 3 + T * q * m + q * m * min(q, m))
+    k = min(q, m)
+    return float(T * T * m + T ** 3 / 3 + T * q * m + 5 * (4 * q * m * k + 8 * k ** 3))
 
 
 def exact_limit(m: int, spring_order: int, form: str, n_max: int = 1_000_000) -> int:
@@ -327,15 +331,23 @@ class StabilityStudy:
     def curve(self, p: int, form: str) -> dict[str, Any]:
         c = self.cfg
         pts = []
-        prev = 1
+        prev, prev_censored = 1, False
         t0 = time.perf_counter()
         for m in c.m_values:
             cap = cost_cap(p, form, m, c)
+            exact = exact_limit(m, p, form)
+            if prev_censored and cap <= prev:
+                # the cap is below the lower bound already found at m / 2: nothing to learn
+                pts.append({"m": m, "n_masses": None, "n_states": None, "censored": True,
+                            "not_evaluated": f"cost cap {cap} <= lower bound {prev} from m = {m // 2}",
+                            "cap_masses": cap, "exact_limit_masses": exact,
+                            "n_terms_at_boundary": None, "efficiency": None, "evaluations": 0})
+                self.log(f"p={p} {form} m={m}: not evaluated (cap {cap} <= lower bound {prev})")
+                continue
             before = len(self.cases)
             n_b, censored = search_boundary(lambda n: self.evaluate(p, form, m, n).stable, prev, cap)
             n_eval = len(self.cases) - before
-            prev = max(n_b, 1)
-            exact = exact_limit(m, p, form)
+            prev, prev_censored = max(n_b, 1), censored
             pts.append({"m": m, "n_masses": n_b, "n_states": 2 * n_b, "censored": censored,
                         "cap_masses": cap, "exact_limit_masses": exact,
                         "n_terms_at_boundary": n_terms_for(n_b, p, form) if n_b else 0,
@@ -343,7 +355,7 @@ class StabilityStudy:
                         "evaluations": n_eval})
             self.log(f"p={p} {form} m={m}: boundary {n_b} masses{' (censored at cap)' if censored else ''}"
                      f" [T <= m limit {exact}]")
-        ok = [q for q in pts if q["n_masses"] > 0 and not q["censored"]]
+        ok = [q for q in pts if q["n_masses"] and not q["censored"]]
         fit = power_law_fit([q["m"] for q in ok], [q["n_states"] for q in ok])
         return {"spring_order": p, "form": form, "rom_order": rom_order(p, form),
                 "label": f"order {p}, {'1-step' if form == '1step' else '2-step'}",
@@ -369,6 +381,7 @@ def run_stability(cfg: StabilityConfig | None = None, log: Callable[[str], None]
         "boundary_equals_exact_limit": sum(
             1 for cv in curves for q in cv["points"]
             if not q["censored"] and q["n_masses"] == q["exact_limit_masses"]),
+        "not_evaluated_points": sum(1 for cv in curves for q in cv["points"] if q.get("not_evaluated")),
         "uncensored_points": sum(1 for cv in curves for q in cv["points"] if not q["censored"]),
     }
     at = {}
@@ -409,7 +422,7 @@ def plot_boundary(result: dict[str, Any], path: str) -> str:
         col = _STYLE.get(p, "k")
         ls = "-" if form == "1step" else "--"
         mk = "o" if form == "1step" else "s"
-        pts = [q for q in cv["points"] if q["n_masses"] > 0]
+        pts = [q for q in cv["points"] if q["n_masses"]]
         m = np.array([q["m"] for q in pts], dtype=float)
         n = np.array([q["n_states"] for q in pts], dtype=float)
         cen = np.array([q["censored"] for q in pts], dtype=bool)
@@ -419,7 +432,7 @@ def plot_boundary(result: dict[str, Any], path: str) -> str:
                 ax.plot(m[cen], n[cen], mk, color=col, mfc="none", ls="none")
         fit = cv.get("fit")
         if fit:
-            ok = [q["m"] for q in cv["points"] if q["n_masses"] > 0 and not q["censored"]]
+            ok = [q["m"] for q in cv["points"] if q["n_masses"] and not q["censored"]]
             mm = np.logspace(np.log10(min(ok)), np.log10(max(ok)), 50)
             ax.plot(mm, fit["a"] * mm ** fit["b"], ls, color=col, lw=1, alpha=0.7,
                     label=f"  fit {fit['a']:.3g} m^{fit['b']:.3f}")
@@ -449,13 +462,19 @@ def plot_efficiency(result: dict[str, Any], path: str) -> str:
     fig, ax = figure(figsize=(7.0, 4.8))
     for cv in result["curves"]:
         p, form = cv["spring_order"], cv["form"]
-        pts = [q for q in cv["points"] if q["n_masses"] > 0]
+        pts = [q for q in cv["points"] if q["n_masses"]]
         if not pts:
             continue
         n = np.array([q["n_states"] for q in pts], dtype=float)
         e = np.array([q["efficiency"] for q in pts], dtype=float)
-        ax.plot(n, e, ("o-" if form == "1step" else "s--"), color=_STYLE.get(p, "k"),
+        cen = np.array([q["censored"] for q in pts], dtype=bool)
+        col = _STYLE.get(p, "k")
+        ax.plot(n[~cen], e[~cen], ("o-" if form == "1step" else "s--"), color=col,
                 label=cv["label"], ms=4)
+        if cen.any():
+            ax.plot(n[cen], e[cen], ("o" if form == "1step" else "s"), color=col, mfc="none",
+                    ls="none", ms=5)
+    ax.plot([], [], "o", color="gray", mfc="none", ls="none", label="censored (lower bound on n)")
     ax.set_xscale("log")
     ax.set_xlabel("number of states n = 2 x masses at the stability boundary [-]")
     ax.set_ylabel("efficiency m^(-1/n) [-] (eq. 15)")
