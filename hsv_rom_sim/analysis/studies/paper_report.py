@@ -469,8 +469,9 @@ def _maneuver_md(res: dict[str, Any], man: dict[str, Any], figs: dict[str, str],
          "pure nose-up pitching moment; only the longitudinal states move. The reference plant, the "
          "dense ROM and the compressed ROM fly it from the same trim with the same integrator.\n",
          f"Eq. 16 statistics are over the excited states ({', '.join(man['headline_states'])}): the "
-         "lateral states stay at rest to round-off in the reference (|x| ~ 1e-14), where eq. 16 would "
-         "divide by round-off; their absolute errors are in the per-state table.\n",
+         f"other states stay at rest to round-off in the reference (max |x_ref| = {_rest_peak(man):.1e} "
+         "in SI units), where eq. 16 would divide by round-off; their absolute errors are in the "
+         "per-state table.\n",
          _table(["integrator", "reference plant [s]", "ROM [s]", "compressed ROM [s]", "speedup",
                  "speedup compressed", "eq. 16 mean", "eq. 16 max"],
                 [[f"RK4, dt = {rk4['dt_s'] * 1e3:g} ms", fmt(rk4["reference_s"]), fmt(rk4["rom_s"]),
@@ -509,6 +510,12 @@ def _maneuver_md(res: dict[str, Any], man: dict[str, Any], figs: dict[str, str],
                    ("fig10", "Figure 10"), ("fig11", "Figure 11")):
         s.append(_img(figs, k, base, cap))
     return "\n".join(s)
+
+
+def _rest_peak(man: dict[str, Any]) -> float:
+    per = man["rk4"]["error"]["per_state"]
+    rest = [per[n]["ref_peak"] for n in man["state_names"] if n not in man["headline_states"]]
+    return float(max(rest)) if rest else 0.0
 
 
 def _stability_md(st: dict[str, Any], figs: dict[str, str], base: Path) -> str:
@@ -608,7 +615,7 @@ def _truncation_md(tr: dict[str, Any], figs: dict[str, str], base: Path) -> str:
 def _compression_md(cp: dict[str, Any], figs: dict[str, str], base: Path) -> str:
     s = ["## Coefficient compression (Figure 16)\n",
          f"Columns of U Sigma R^T with max_i |C_ij| / range_i below the tolerance are dropped "
-         f"(tolerance {cp['relative_to']}). Each variant flies the manoeuvre (RK4); the test NRMSE is "
+         f"(tolerance {'relative to each output' + chr(39) + 's range' if cp['relative_to'] != 'absolute' else 'absolute'}). Each variant flies the manoeuvre (RK4); the test NRMSE is "
          f"over the 16 rates at {cp['config']['n_test']} fresh LHS samples.\n"]
     rows = []
     for r in cp["rows"]:
@@ -632,10 +639,17 @@ def _compression_md(cp: dict[str, Any], figs: dict[str, str], base: Path) -> str
 
 
 def _deviations_md(res: dict[str, Any]) -> str:
+    man = res.get("maneuver")
+    trim = ""
+    if man and "theta" in man["state_names"]:
+        x0, u0 = man["trim"]["x0"], man["trim"]["u0"]
+        trim = (f" Its trim (theta {x0[man['state_names'].index('theta')] * 180 / math.pi:.2f} deg, fins "
+                f"{u0[0] * 180 / math.pi:.2f} deg) lies outside the paper's Table 3 w and fin ranges, so "
+                "the box is shifted about it (docs/plant-model.md, \"Sampling box\").")
     return "\n".join([
         "## Differences from the paper's set-up\n",
-        "- Reference plant: the project's IC3X-like panel-method plant (docs/plant-model.md), not UM/HSV; "
-        "its trim (alpha 8.07 deg, fins 7.59 deg at Mach 5.95, 25 km) needs a shifted w and fin box.",
+        "- Reference plant: the project's IC3X-like panel-method plant (docs/plant-model.md), not UM/HSV."
+        + trim,
         "- ROM: Legendre basis on [-1, 1]-scaled inputs, rows of S scaled by their range; x and y "
         "(which enter no rate) are not polynomial inputs. The paper used monomials and 20 retained bases.",
         "- Integrators: the headline speedup uses the same fixed-step RK4 at 1 ms for plant and ROM; "
