@@ -34,7 +34,12 @@ state is published before the response, so lockstep clients see every state).
 
 Parameters: see :data:`DEFAULTS` and config/sim.yaml (``--ros-args --params-file
 config/sim.yaml -p step_rate_hz:=1000``); each is validated and a bad one stops the node with
-the parameter's name and the reason (exit code 2). ``initial_state.<state name>`` (SI) overrides
+the parameter's name and the reason (exit code 2). While running, ``set_parameters`` may change
+those in :data:`RUNTIME_PARAMETERS` (envelope policy and tolerance, real-time factor, publish and
+diagnostics rates, actuator limits, recording on/off and the next bag's folder): the whole new
+configuration is validated as at start-up and applied between two steps, or refused with the
+reason and the previous configuration kept; a change to any other parameter is refused with why
+it is fixed (see :data:`READ_ONLY_WHY`). ``initial_state.<state name>`` (SI) overrides
 single states of the trim. Exit codes: 0 done, 2 bad parameters, 3 envelope stop, 4 the
 stepping process failed.
 """
@@ -121,6 +126,30 @@ DESCRIPTIONS = {
 
 ENUMS = {"plant": ("rom", "reference"), "frame_convention": ("enu", "ned"),
          "envelope_policy": ("warn", "hold", "stop")}
+
+#: Parameters a running node accepts through set_parameters (validated like at start-up, applied
+#: between two steps); every other one is fixed at start-up and a change is refused with a reason.
+RUNTIME_PARAMETERS = ("envelope_policy", "envelope_tolerance", "real_time_factor", "publish_rate_hz",
+                      "fin_position_limit_deg", "fin_rate_limit_deg_s", "fin_time_constant_s",
+                      "record", "bag_directory", "bag_name", "diagnostics_rate_hz")
+
+#: Why the others are fixed while the node runs (the reason a refusal gives).
+READ_ONLY_WHY = {
+    "model_path": "the stepping process has loaded the model", "plant": "the stepping process has "
+    "loaded the dynamics", "reference_plant": "the stepping process has loaded the dynamics",
+    "step_rate_hz": "dt fixes the trajectory and the shared-memory schedule",
+    "publish_clock": "the /clock publisher is made at start-up",
+    "frame_convention": "subscribers and the bag expect one frame convention per run",
+    "odom_frame_id": "subscribers and the bag expect one frame id per run",
+    "base_frame_id": "subscribers and the bag expect one frame id per run",
+    "envelope_ignore": "the shared envelope table is sized at start-up",
+    "duration_s": "the stepping process counts the steps from start-up",
+    "start_paused": "it applies at start-up only (use ~/pause)",
+    "max_catchup_s": "the stepping process fixes its catch-up bound at start-up",
+    "spin_us": "the stepping process fixes its busy-wait at start-up",
+    "stepper_priority": "the scheduling class is set once at start-up",
+    "timing_log": "the stepping process opens its log at start-up",
+}
 
 #: QoS of every topic (reliable, keep-last 10, volatile), as the bag's offered_qos_profiles.
 STATE_QOS_DICT = {"history": "keep_last", "depth": 10, "reliability": "reliable",
@@ -444,6 +473,18 @@ def _make_node_class():
             except ValueError as exc:
                 raise ParameterError(f"parameter {exc}") from None
             self.g = float(getattr(getattr(dyn, "plant", None), "g", G0))
+            # the variables the model's polynomials take (a ROM extrapolates when one is outside)
+            used = getattr(getattr(dyn, "model", None), "poly_inputs", None)
+            self.used_vars = frozenset(used) if used is not None else frozenset(self.envelope.names)
+            st0 = self.envelope.status(x0, u0)
+            if np.any(st0):
+                out0 = [f"{n} {'high' if v > 0 else 'low'}" for n, v in zip(self.envelope.names, st0) if v]
+                self.get_logger().error(
+                    f"envelope: the initial condition is outside the training box ({', '.join(out0)}); "
+                    f"policy {cfg.envelope_policy}: "
+                    + {"warn": "the model extrapolates from the first step",
+                       "hold": "every step will be held at the initial state",
+                       "stop": "the run stops at the first step"}[cfg.envelope_policy])
             self.cmd = u0.copy()
             self._counts = {"accepted": 0, "rejected": 0}
             self._reasons: dict[str, int] = {}
@@ -466,15 +507,12 @@ def _make_node_class():
             self._diag_t = (time.monotonic(), None, None)    # wall, sim t, epoch
             self._published = 0
             self._skipped = 0
+            self._nonfinite = 0
             self._last_t = 0.0
             self._status_seen = S.Status.RUNNING
-            period = 1.0 / max(cfg.publish_rate_hz * max(cfg.real_time_factor, 1e-9), 1.0) \
-                if cfg.real_time_factor > 0 else 0.01
-            steady = RosClock(clock_type=ClockType.STEADY_TIME)
-            self.pub_timer = self.create_timer(min(max(period, 0.002), 0.05), self._on_publish_timer,
-                                               clock=steady)
-            self.diag_timer = self.create_timer(1.0 / cfg.diagnostics_rate_hz, self._publish_diagnostics,
-                                                clock=steady)
+            self._last_bag = ""
+            self.pub_timer = self._make_publish_timer(cfg)
+            self.diag_timer = self._make_diag_timer(cfg)
             self.add_on_set_parameters_callback(self._on_set_parameters)
             self._publish_new(force_all=True)
             self.get_logger().info(
@@ -483,6 +521,16 @@ def _make_node_class():
                 f"publish {cfg.publish_rate_hz:g} Hz, rtf {cfg.real_time_factor:g} | "
                 f"{'paused' if cfg.start_paused else 'running'}"
                 + (f" | recording to {self.recorder.directory}" if self.recorder else ""))
+
+        def _make_publish_timer(self, cfg: SimConfig) -> Any:
+            period = 1.0 / max(cfg.publish_rate_hz * max(cfg.real_time_factor, 1e-9), 1.0) \
+                if cfg.real_time_factor > 0 else 0.01
+            return self.create_timer(min(max(period, 0.002), 0.05), self._on_publish_timer,
+                                     clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+        def _make_diag_timer(self, cfg: SimConfig) -> Any:
+            return self.create_timer(1.0 / cfg.diagnostics_rate_hz, self._publish_diagnostics,
+                                     clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
         # ---------------------------------------------------------------- parameters
         def _read_parameters(self) -> SimConfig:
@@ -508,15 +556,106 @@ def _make_node_class():
                     self.declare_parameter(f"initial_state.{k}", val,
                                            ParameterDescriptor(description=f"initial {k} (SI)"))
                 raw["initial_state"] = init
-            return validate_config(raw)
+            cfg = validate_config(raw)
+            self._raw = raw
+            return cfg
 
         def _on_set_parameters(self, params: list) -> Any:
-            names = [p.name for p in params if p.name != "use_sim_time"]
-            if not names:       # the node clock only stamps diagnostics; switching it is harmless
+            """Validate a set_parameters request as a whole and apply it, or refuse it with the
+            reason (nothing changes then). The node clock (use_sim_time) only stamps diagnostics."""
+            def refuse(reason: str) -> Any:
+                self.get_logger().warning(f"set_parameters refused: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+            changes: dict[str, Any] = {}
+            for prm in params:
+                if prm.name == "use_sim_time":
+                    continue
+                if prm.name not in DEFAULTS:
+                    if prm.name.startswith("initial_state."):
+                        return refuse(f"parameter {prm.name}: read-only while running (the initial "
+                                      f"condition is fixed at start-up); restart the node to change it")
+                    return refuse(f"unknown parameter {prm.name!r} (known: {sorted(DEFAULTS)})")
+                changes[prm.name] = prm.value
+            if not changes:
                 return SetParametersResult(successful=True)
-            return SetParametersResult(successful=False,
-                                       reason=f"sim_node parameters are read-only while running ({names}); "
-                                              f"restart the node with new values")
+            fixed = [k for k in changes if k not in RUNTIME_PARAMETERS and changes[k] != self._raw[k]]
+            if fixed:
+                k = fixed[0]
+                return refuse(f"parameter {k}: read-only while running ({READ_ONLY_WHY.get(k, 'fixed at start-up')}); "
+                              f"restart the node with the new value. At run time these may change: "
+                              f"{', '.join(RUNTIME_PARAMETERS)}")
+            raw = {**self._raw, **changes}
+            try:
+                new = validate_config(raw)
+            except ParameterError as exc:
+                return refuse(str(exc))
+            if new.record and self.cfg.record and (new.bag_directory != self.cfg.bag_directory
+                                                   or new.bag_name != self.cfg.bag_name):
+                return refuse("parameter bag_directory/bag_name: cannot move a bag that is being "
+                              "recorded; set record to false first (the next bag uses the new name)")
+            try:
+                self._apply_config(new)
+            except ParameterError as exc:
+                return refuse(str(exc))
+            old = self.cfg
+            self._raw, self.cfg = raw, new
+            changed = ", ".join(f"{k} {getattr(old, k)!r} -> {getattr(new, k)!r}" for k in changes
+                                if getattr(old, k) != getattr(new, k))
+            if changed:
+                self.get_logger().info(f"parameters changed: {changed}")
+            return SetParametersResult(successful=True)
+
+        def _apply_config(self, new: SimConfig) -> None:
+            """Apply a validated configuration to the running node; raise ParameterError (and
+            leave everything as it was) when a part cannot be applied."""
+            old = self.cfg
+            kw: dict[str, Any] = {}
+            if new.real_time_factor != old.real_time_factor:
+                kw["real_time_factor"] = new.real_time_factor
+            act = self.actuator
+            if (new.fin_position_limit_deg, new.fin_rate_limit_deg_s, new.fin_time_constant_s) != \
+                    (old.fin_position_limit_deg, old.fin_rate_limit_deg_s, old.fin_time_constant_s):
+                act = FinActuator.from_degrees(new.fin_position_limit_deg, new.fin_rate_limit_deg_s,
+                                               new.fin_time_constant_s)
+                kw["actuator"] = act.to_dict()
+            env = self.envelope
+            if (new.envelope_policy, new.envelope_tolerance) != (old.envelope_policy, old.envelope_tolerance):
+                env = Envelope(self.dyn.box, self.state_names, self.input_names, new.envelope_policy,
+                               new.envelope_ignore, new.envelope_tolerance)
+                kw["envelope_policy"] = new.envelope_policy
+                kw["envelope_tolerance"] = new.envelope_tolerance
+            undo: dict[str, Any] = {}
+            if kw:
+                undo = {"real_time_factor": old.real_time_factor if "real_time_factor" in kw else None,
+                        "actuator": self.actuator.to_dict() if "actuator" in kw else None,
+                        "envelope_policy": old.envelope_policy if "envelope_policy" in kw else None,
+                        "envelope_tolerance": old.envelope_tolerance if "envelope_policy" in kw else None}
+                try:
+                    r = self.shared.configure(**kw)
+                except TimeoutError as exc:
+                    raise ParameterError(f"the stepping process did not take the change: {exc}") from None
+                if r != 0:
+                    raise ParameterError(f"the stepping process refused the change (code {r})")
+            if new.record and not old.record:
+                try:
+                    self.recorder = self._open_recorder(new)
+                except ParameterError:
+                    if undo:
+                        self.shared.configure(**undo)
+                    raise
+                self.get_logger().info(f"recording to {self.recorder.directory}")
+            elif old.record and not new.record and self.recorder is not None:
+                rec, self.recorder = self.recorder, None
+                rec.close()
+                self._last_bag = f"{rec.directory} ({rec.written} messages)"
+                self.get_logger().info(f"recording stopped: bag closed: {self._last_bag}")
+            self.actuator, self.envelope = act, env
+            if new.publish_rate_hz != old.publish_rate_hz or new.real_time_factor != old.real_time_factor:
+                self.destroy_timer(self.pub_timer)
+                self.pub_timer = self._make_publish_timer(new)
+            if new.diagnostics_rate_hz != old.diagnostics_rate_hz:
+                self.destroy_timer(self.diag_timer)
+                self.diag_timer = self._make_diag_timer(new)
 
         # ---------------------------------------------------------------- set-up
         def _modal_setup(self) -> None:
@@ -526,6 +665,7 @@ def _make_node_class():
             self.modal_pos_idx = np.array([self.state_names.index(n) for n in amps], dtype=np.intp)
             vel = [self.state_names.index(n + "dot") if n + "dot" in self.state_names else -1 for n in amps]
             self.modal_vel_idx = np.array(vel, dtype=np.intp)
+            self.modal_has_vel = bool(vel) and min(vel) >= 0
 
         def _make_ros_entities(self) -> None:
             cfg = self.cfg
@@ -585,11 +725,21 @@ def _make_node_class():
             self.cols = lay.cols
 
         def _setup_recording(self) -> None:
-            cfg = self.cfg
-            if not cfg.record:
-                return
-            name = cfg.bag_name or datetime.now().strftime("sim_%Y%m%d_%H%M%S")
-            directory = Path(cfg.bag_directory) / name
+            if self.cfg.record:
+                self.recorder = self._open_recorder(self.cfg)
+
+        def _open_recorder(self, cfg: SimConfig) -> "_Recorder":
+            """A recorder on a new bag folder (bag_directory/bag_name, or sim_<date>_<time> with
+            a suffix if that exists); ParameterError if the folder cannot be made."""
+            if cfg.bag_name:
+                directory = Path(cfg.bag_directory) / cfg.bag_name
+            else:
+                base = datetime.now().strftime("sim_%Y%m%d_%H%M%S")
+                directory = Path(cfg.bag_directory) / base
+                k = 1
+                while directory.exists():
+                    k += 1
+                    directory = Path(cfg.bag_directory) / f"{base}_{k}"
             topics = [(self.pub_odom.topic_name, Odometry), (self.pub_modal.topic_name, JointState),
                       (self.pub_fins.topic_name, JointState), (self.pub_imu.topic_name, Imu),
                       (self.pub_diag.topic_name, DiagnosticArray),
@@ -598,7 +748,7 @@ def _make_node_class():
             if self.pub_clock is not None:
                 topics.append((self.pub_clock.topic_name, Clock))
             try:
-                self.recorder = _Recorder(directory, topics, self.qos, self.get_logger())
+                return _Recorder(directory, topics, self.qos, self.get_logger())
             except (OSError, ValueError) as exc:
                 raise ParameterError(f"parameter bag_directory: cannot record to {directory}: {exc}") from None
 
@@ -677,15 +827,30 @@ def _make_node_class():
             c = self.cols
             x = row[c["x"]]
             fins = row[c["fins"]]
+            fin_rate = row[c["fin_rate"]]
             ns = int(round(row[S.C_T] * 1e9))
             now = time.time_ns()
             rig = x[self.rigid_idx]
-            if cfg.frame_convention == "enu":
-                od = cv.rigid_state_to_odom(rig)
-                pos, quat, lin, ang = od.position_enu, od.orientation_xyzw, od.linear_flu, od.angular_flu
-            else:
-                pos, lin, ang = rig[6:9], rig[0:3], rig[3:6]
-                quat = cv.euler321_to_quat(rig[9:12])
+            with np.errstate(all="ignore"):     # a runaway (finite) state may overflow here
+                if cfg.frame_convention == "enu":
+                    od = cv.rigid_state_to_odom(rig)
+                    pos, quat, lin, ang = od.position_enu, od.orientation_xyzw, od.linear_flu, od.angular_flu
+                else:
+                    pos, lin, ang = rig[6:9], rig[0:3], rig[3:6]
+                    quat = cv.euler321_to_quat(rig[9:12])
+                xdot = self.dyn.rate(np.array(x), np.array(fins))
+                f = specific_force_frd(x, xdot, self.rigid_idx, self.g)
+                if cfg.frame_convention == "enu":
+                    f = cv.frd_to_flu(f)
+            # the last line of defence: no NaN or Inf ever leaves the node
+            if not math.isfinite(float(np.sum(x)) + float(np.sum(fins)) + float(np.sum(fin_rate))
+                                 + float(np.sum(pos)) + float(np.sum(quat)) + float(np.sum(lin))
+                                 + float(np.sum(ang)) + float(np.sum(f))):
+                self._nonfinite += 1
+                self.get_logger().error(
+                    f"state at t = {row[S.C_T]:.6f} s (or the IMU computed from it) is not finite; "
+                    f"not published ({self._nonfinite} so far)", throttle_duration_sec=1.0)
+                return
             o = self.m_odom
             _stamp(o.header.stamp, ns)
             pp = o.pose.pose
@@ -698,17 +863,14 @@ def _make_node_class():
             md = self.m_modal
             _stamp(md.header.stamp, ns)
             md.position = x[self.modal_pos_idx].tolist()
-            md.velocity = [float(x[i]) if i >= 0 else math.nan for i in self.modal_vel_idx]
+            if self.modal_has_vel:     # else empty (no NaN placeholders): the model has no rates
+                md.velocity = x[self.modal_vel_idx].tolist()
             self._send(self.pub_modal, md, now)
             fs = self.m_fins
             _stamp(fs.header.stamp, ns)
             fs.position = fins.tolist()
-            fs.velocity = row[c["fin_rate"]].tolist()
+            fs.velocity = fin_rate.tolist()
             self._send(self.pub_fins, fs, now)
-            xdot = self.dyn.rate(np.array(x), np.array(fins))
-            f = specific_force_frd(x, xdot, self.rigid_idx, self.g)
-            if cfg.frame_convention == "enu":
-                f = cv.frd_to_flu(f)
             im = self.m_imu
             _stamp(im.header.stamp, ns)
             im.orientation.x, im.orientation.y, im.orientation.z, im.orientation.w = (float(a) for a in quat)
@@ -896,20 +1058,39 @@ def _make_node_class():
             env_st, env_steps = self.shared.envelope_status()
             env = DiagnosticStatus(name="sim_node: envelope", hardware_id="hsv_rom_sim")
             outside = int(np.count_nonzero(env_st))
-            if st in (S.Status.HELD, S.Status.STOPPED, S.Status.DIVERGED):
+            out_names = [n for n, v in zip(self.envelope.names, env_st) if v]
+            extrapolating = [n for n in out_names if n in self.used_vars]
+            if st in (S.Status.HELD, S.Status.STOPPED, S.Status.DIVERGED) or extrapolating \
+                    or self._nonfinite:
                 env.level = DiagnosticStatus.ERROR
             elif outside:
-                env.level = DiagnosticStatus.WARN
+                env.level = DiagnosticStatus.WARN      # only variables the model does not take
             else:
                 env.level = DiagnosticStatus.OK
-            env.message = (f"{outside} of {self.envelope.dim} variables outside the training box "
-                           f"(policy {cfg.envelope_policy})" if outside else
-                           f"inside the training box (policy {cfg.envelope_policy})")
-            if st == S.Status.DIVERGED:
+            if outside:
+                env.message = (f"{outside} of {self.envelope.dim} variables outside the training box "
+                               f"(policy {cfg.envelope_policy}): " + ", ".join(
+                                   f"{n} {'high' if v > 0 else 'low'}" for n, v in
+                                   zip(self.envelope.names, env_st) if v))
+                if extrapolating:
+                    env.message += f"; the model extrapolates in {', '.join(extrapolating)}"
+                else:
+                    env.message += " (not inputs of the model's polynomials)"
+            else:
+                env.message = f"inside the training box (policy {cfg.envelope_policy})"
+            if st == S.Status.HELD:
+                env.message = "held at the last state inside the box: " + env.message
+            elif st == S.Status.STOPPED:
+                env.message = "stopped: " + env.message
+            elif st == S.Status.DIVERGED:
                 env.message = "diverged: non-finite state; holding the last finite state"
+            if self._nonfinite:
+                env.message += f"; {self._nonfinite} non-finite states not published"
             text = describe_status(self.envelope, env_st)
             env.values = [K(key="policy", value=cfg.envelope_policy),
-                          K(key="steps_outside", value=str(cnt["steps_outside"]))] + \
+                          K(key="steps_outside", value=str(cnt["steps_outside"])),
+                          K(key="outside", value=" ".join(out_names)),
+                          K(key="nonfinite_suppressed", value=str(self._nonfinite))] + \
                 [K(key=n, value=text[n] + (f"; {int(s)} steps outside" if s else ""))
                  for n, s in zip(self.envelope.names, env_steps)]
             cmd = DiagnosticStatus(name="sim_node: commands", hardware_id="hsv_rom_sim")
@@ -922,6 +1103,11 @@ def _make_node_class():
                 [K(key="last_rejection", value=self._last_reject),
                  K(key="command", value=" ".join(f"{a:.6g}" for a in self.cmd))]
             statuses = [timing, env, cmd]
+            if self.recorder is None and self._last_bag:
+                rec = DiagnosticStatus(name="sim_node: recording", hardware_id="hsv_rom_sim")
+                rec.level = DiagnosticStatus.OK
+                rec.message = f"not recording (record false); last bag {self._last_bag}"
+                statuses.append(rec)
             if self.recorder is not None:
                 rec = DiagnosticStatus(name="sim_node: recording", hardware_id="hsv_rom_sim")
                 rec.level = DiagnosticStatus.ERROR if self.recorder.error else DiagnosticStatus.OK

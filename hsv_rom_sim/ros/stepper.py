@@ -16,6 +16,9 @@ through one ``multiprocessing.shared_memory`` block:
   reader keeps a copied row only when the sequence equals the index before and after the copy.
 - ``env`` (int64, 2 x d): per envelope variable the current status (-1, 0, +1) and the number of
   steps spent outside.
+- ``prm`` (float64): run-time settings for ``Op.CONFIGURE`` (real-time factor, actuator limits,
+  envelope policy and tolerance); the node writes them, then requests the op with a bit mask of
+  the fields to apply (:meth:`SharedSim.configure`). They apply between two steps.
 
 Schedule: step j after the last (re)start runs at deadline t0 + j P with P = dt / rtf on
 ``time.perf_counter_ns`` (CLOCK_MONOTONIC); it sleeps until ~``spin_us`` before the deadline
@@ -52,6 +55,7 @@ class Op:
     STEP = 3
     RESET = 4
     EXIT = 5
+    CONFIGURE = 6   # arg: bit mask of CFG_* fields to take from ``prm``
 
 
 class Status:
@@ -73,6 +77,13 @@ REQ_SEQ, REQ_OP, REQ_ARG, ACK_SEQ, ACK_RES = 0, 1, 2, 3, 4
 STATUS, HEAD, OVERRUNS, MISSED, STEPS, EPOCH, PID, LATE_MAX_US = 5, 6, 7, 8, 9, 10, 11, 12
 STEP_K, RUN_START_NS, LAST_STEP_NS, SIM_START_K, OUT_STEPS = 14, 15, 16, 17, 18
 CTL_LEN = 32
+
+# prm indices (float64) and the Op.CONFIGURE mask bits
+P_RTF, P_POS_LIMIT, P_RATE_LIMIT, P_TAU, P_POLICY, P_TOLERANCE = range(6)
+PRM_LEN = 8
+CFG_RTF, CFG_ACTUATOR, CFG_ENVELOPE = 1, 2, 4
+#: envelope policy <-> code in prm[P_POLICY]
+POLICY_CODES = ("warn", "hold", "stop")
 
 # ring record columns (float64)
 C_IDX, C_K, C_T, C_EPOCH, C_STATUS, C_STEP_US, C_LATE_US, C_CMDSEQ, C_NOUT = range(9)
@@ -101,7 +112,7 @@ class Layout:
     def _sizes(self) -> list[tuple[str, Any, tuple[int, ...]]]:
         return [("ctl", np.int64, (CTL_LEN,)), ("ring_seq", np.int64, (self.ring_size,)),
                 ("env", np.int64, (2, max(self.d, 1))), ("cmd", np.float64, (1 + self.m,)),
-                ("ring", np.float64, (self.ring_size, self.width))]
+                ("prm", np.float64, (PRM_LEN,)), ("ring", np.float64, (self.ring_size, self.width))]
 
     @property
     def nbytes(self) -> int:
@@ -234,6 +245,7 @@ class SharedSim:
         v = layout.views(self.shm.buf)
         self.ctl, self.ring_seq, self.env, self.cmd, self.ring = (
             v["ctl"], v["ring_seq"], v["env"], v["cmd"], v["ring"])
+        self.prm = v["prm"]
         if create:
             self.ctl[HEAD] = -1
             self.ring_seq[:] = -2
@@ -281,6 +293,35 @@ class SharedSim:
                                    f"(status {Status.NAMES.get(int(ctl[STATUS]), ctl[STATUS])})")
         return int(ctl[ACK_RES])
 
+    def configure(self, real_time_factor: float | None = None,
+                  actuator: dict[str, float] | None = None, envelope_policy: str | None = None,
+                  envelope_tolerance: float | None = None, timeout_s: float = 2.0) -> int:
+        """Change run-time settings between two steps (None: unchanged); returns the stepper's
+        result (0 applied, -3 refused: a value it cannot take, nothing changed).
+
+        ``actuator``: ``FinActuator.to_dict()`` (SI; inf = no limit). The policy and the tolerance
+        go together (give both or neither). A new real-time factor starts a fresh schedule.
+        """
+        mask = 0
+        p = self.prm
+        if real_time_factor is not None:
+            p[P_RTF] = float(real_time_factor)
+            mask |= CFG_RTF
+        if actuator is not None:
+            p[P_POS_LIMIT] = float(actuator["position_limit_rad"])
+            p[P_RATE_LIMIT] = float(actuator["rate_limit_rad_s"])
+            p[P_TAU] = float(actuator["time_constant_s"])
+            mask |= CFG_ACTUATOR
+        if envelope_policy is not None or envelope_tolerance is not None:
+            if envelope_policy is None or envelope_tolerance is None:
+                raise ValueError("configure: give envelope_policy and envelope_tolerance together")
+            p[P_POLICY] = float(POLICY_CODES.index(envelope_policy))
+            p[P_TOLERANCE] = float(envelope_tolerance)
+            mask |= CFG_ENVELOPE
+        if not mask:
+            return 0
+        return self.request(Op.CONFIGURE, mask, timeout_s=timeout_s)
+
     @property
     def status(self) -> int:
         return int(self.ctl[STATUS])
@@ -326,7 +367,7 @@ class SharedSim:
         self._next = int(self.ctl[HEAD]) + 1
 
     def close(self) -> None:
-        for a in ("ctl", "ring_seq", "env", "cmd", "ring"):
+        for a in ("ctl", "ring_seq", "env", "cmd", "prm", "ring"):
             setattr(self, a, None)
         try:
             self.shm.close()
@@ -369,6 +410,7 @@ def run_stepper(cfg: StepperConfig) -> int:
     layout = Layout(**cfg.layout)
     shared = SharedSim(layout, name=cfg.shm_name, create=False)
     ctl, ring, ring_seq, envv, cmdv = shared.ctl, shared.ring, shared.ring_seq, shared.env, shared.cmd
+    prm = shared.prm
     ctl[PID] = os.getpid()
     try:
         dyn = load_dynamics(cfg.dynamics)
@@ -522,6 +564,21 @@ def run_stepper(cfg: StepperConfig) -> int:
                 if status in (Status.HELD, Status.STOPPED, Status.DIVERGED, Status.FINISHED):
                     status = Status.PAUSED if arg else Status.RUNNING
                 t0, j = clock(), 0
+            elif op == Op.CONFIGURE:
+                res, new = _configure(arg, prm, env, dyn, cfg)
+                if res == 0:
+                    if arg & CFG_RTF:
+                        rtf = new["rtf"]
+                        period = int(round(dt / rtf * 1e9)) if rtf > 0 else 0
+                        t0, j = clock(), 0          # a fresh schedule at the new rate
+                    if arg & CFG_ACTUATOR:
+                        sim.actuator = new["actuator"]
+                    if arg & CFG_ENVELOPE:
+                        env = sim.envelope = new["envelope"]
+                        sim.env_status = env.status(sim.x, sim.fins)
+                        sim.n_outside = int(np.count_nonzero(sim.env_status))
+                        if d:
+                            envv[0, :d] = sim.env_status
             elif op == Op.EXIT:
                 ctl[STATUS] = status
                 ctl[ACK_RES] = 0
@@ -577,6 +634,35 @@ def run_stepper(cfg: StepperConfig) -> int:
                  dt=dt, real_time_factor=rtf, final_k=sim.k)
     shared.close()
     return exit_code
+
+
+def _configure(mask: int, prm: np.ndarray, env: Any, dyn: Any,
+               cfg: StepperConfig) -> tuple[int, dict[str, Any]]:
+    """New settings from ``prm`` for Op.CONFIGURE: (0, new objects) or (-3, {}) if any is invalid."""
+    from ..sim.actuator import FinActuator
+    from ..sim.envelope import Envelope
+    new: dict[str, Any] = {}
+    try:
+        if mask & CFG_RTF:
+            r = float(prm[P_RTF])
+            if not (np.isfinite(r) and r >= 0) or (r == 0 and cfg.priority > 0):
+                return -3, {}
+            new["rtf"] = r
+        if mask & CFG_ACTUATOR:
+            new["actuator"] = FinActuator(float(prm[P_POS_LIMIT]), float(prm[P_RATE_LIMIT]),
+                                          float(prm[P_TAU]))
+        if mask & CFG_ENVELOPE:
+            code = int(prm[P_POLICY])
+            if not 0 <= code < len(POLICY_CODES):
+                return -3, {}
+            e = Envelope(dyn.box, dyn.state_names, dyn.input_names, POLICY_CODES[code],
+                         list(cfg.envelope_ignore), float(prm[P_TOLERANCE]))
+            if e.names != env.names:
+                return -3, {}
+            new["envelope"] = e
+    except (ValueError, TypeError):
+        return -3, {}
+    return 0, new
 
 
 def start_stepper(cfg: StepperConfig, python: str | None = None,
