@@ -12,7 +12,6 @@ counted as accepted or rejected.
 """
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -293,7 +292,7 @@ rclpy.shutdown()
 
 
 def test_a_10_khz_burst_for_10_s_keeps_the_node_stepping_and_counts_every_command(node):
-    lis, orc = node["lis"], node["oracle"]
+    lis = node["lis"]
     d0 = _diag_counts(lis)
     acc0, rej0 = int(d0["accepted"]), int(d0["rejected"])
     assert lis.call(Trigger, "/sim_node/reset", Trigger.Request(), 20).success
