@@ -508,6 +508,8 @@ def _make_node_class():
             self._published = 0
             self._skipped = 0
             self._nonfinite = 0
+            self._last_row: np.ndarray | None = None
+            self._last_row_sent = True
             self._last_t = 0.0
             self._status_seen = S.Status.RUNNING
             self._last_bag = ""
@@ -906,6 +908,15 @@ def _make_node_class():
                     sel = sel[-1:]
             for row in sel:
                 self._publish_record(row)
+            self._last_row = rows[-1]
+            self._last_row_sent = bool(sel.shape[0]) and sel[-1, S.C_IDX] == rows[-1, S.C_IDX]
+
+        def _publish_halted(self) -> None:
+            """Held or diverged: publish the state the run halts at, on the grid or not."""
+            self._publish_new()
+            if self._last_row is not None and not self._last_row_sent:
+                self._publish_record(self._last_row)
+                self._last_row_sent = True
 
         def _on_publish_timer(self) -> None:
             self._publish_new()
@@ -919,6 +930,8 @@ def _make_node_class():
         def _status_changed(self, st: int) -> None:
             self._status_seen = st
             log = self.get_logger()
+            if st in (S.Status.HELD, S.Status.DIVERGED):
+                self._publish_halted()
             if st == S.Status.HELD:
                 log.warning(f"envelope: the next step would leave the training box "
                             f"({self._outside_text()}); holding the last state inside (policy hold); "
