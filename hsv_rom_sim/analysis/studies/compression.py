@@ -167,11 +167,11 @@ def plot_compression(res: dict[str, Any], path: str) -> str:
     a0, a1, a2, a3 = axes
     a0.semilogx(tol, cols, "o-", color="tab:blue", label="compressed")
     a0.axhline(dense["n_terms_active"], color="k", ls="--", lw=1, label="uncompressed")
-    a0.set_ylabel("retained columns of U Sigma R^T [-]")
+    a0.set_ylabel(fontsize=8, ylabel="retained columns of U Sigma R^T [-]")
     a0.set_yscale("log")
     a0.legend(fontsize=8)
-    a0.set_title(f"Figure 16: compressed SVD ROM vs tolerance (|C_ij| / range_i), 1-deg pitch manoeuvre",
-                 fontsize=10)
+    fig.suptitle("Figure 16: compressed SVD ROM vs tolerance (|C_ij| / range_i),\n"
+                 "1-deg pitch manoeuvre, RK4 dt = 1 ms", fontsize=10)
     a1.loglog(tol[done], rm[done], "o-", color="tab:blue", label="compressed, run reached 3 s")
     if (~done).any():
         top = np.nanmax(rm[done]) * 3 if done.any() else 1.0
@@ -179,16 +179,16 @@ def plot_compression(res: dict[str, Any], path: str) -> str:
                   label="run left the guard box (not integrable)")
     if dense["final_rmse"]["box_normalized"]:
         a1.axhline(dense["final_rmse"]["box_normalized"], color="k", ls="--", lw=1, label="uncompressed")
-    a1.set_ylabel("final-time RMSE [fraction of box width]")
+    a1.set_ylabel(fontsize=8, ylabel="final-time RMSE [fraction of box width]")
     a1.legend(fontsize=8)
     a2.semilogx(tol, tm, "o-", color="tab:blue", label="compressed (RK4, dt = 1 ms)")
     a2.axhline(dense["rk4_s"], color="k", ls="--", lw=1, label="uncompressed")
-    a2.set_ylabel("processing time [s]")
+    a2.set_ylabel(fontsize=8, ylabel="processing time [s]")
     a2.legend(fontsize=8)
     a3.loglog(tol, nr, "o-", color="tab:purple", label="compressed")
     if dense.get("test_nrmse_max"):
         a3.axhline(dense["test_nrmse_max"], color="k", ls="--", lw=1, label="uncompressed")
-    a3.set_ylabel("rate test NRMSE, max over rates [-]")
+    a3.set_ylabel(fontsize=8, ylabel="rate test NRMSE, max over rates [-]")
     a3.set_xlabel("compression tolerance [-] (relative to each output's range)")
     a3.legend(fontsize=8)
     for a in axes:

@@ -427,7 +427,10 @@ def write_markdown(res: dict[str, Any], path: str | Path, figs: dict[str, str],
              "every figure, is in the run's `paper.json` (in the `--out` directory; "
              "`--from-json` rebuilds this report from it).\n")
     if res.get("model"):
-        L.append(f"Model: {res['model']['summary']} (`{res.get('model_path', 'in memory')}`), "
+        mp = res.get("model_path", "in memory")
+        if os.path.isabs(mp) and Path(mp).is_relative_to(Path.cwd()):
+            mp = os.path.relpath(mp)
+        L.append(f"Model: {res['model']['summary']} (`{mp}`), "
                  f"{res['model'].get('n_train')} training samples.\n")
         tw = res["model"].get("uncompressed_twin")
         if tw and tw.get("ok"):
