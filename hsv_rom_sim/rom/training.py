@@ -16,6 +16,13 @@
 The 2step_exact form needs Jacobians averaged along the segment from the reference (x0, u0) to
 each sample point: Gauss-Legendre nodes on [0, 1], the complex step at each node.
 Failed plant evaluations (exceptions, NaN) are reported with the offending point and left out.
+
+With ``store`` (a directory) every plant evaluation of the run is kept in checksummed chunks
+(:mod:`..sampling.store`): the testing and training samples, the influence Jacobians and the
+segment Jacobians, each under ``store/<hash of what it holds>/``. A run killed at any point
+(sampling or fitting) and started again reads the finished chunks back, evaluates only the
+missing ones and, the fit being deterministic, gives the same model as an uninterrupted run; a
+chunk that fails its checksum is recomputed.
 """
 from __future__ import annotations
 
@@ -33,13 +40,14 @@ from .. import metrics as _metrics
 from ..plants.base import Plant, SampleBox, load_plant
 from ..sampling.lhs import batch_seed
 from ..sampling.runner import FailedPoint, SampleSet, evaluate_points, sample
-from ..sampling.store import spec_hash
+from ..sampling.store import SampleStore, spec_hash
 from .basis import BASIS_KINDS, PolynomialBasis, n_terms
 from .svd_rom import FORMS, Gram, RomModel, compress, n_outputs, predict_rates, sample_matrix, \
     solve_svd_rom
 
 __all__ = ["TrainConfig", "TrainProgress", "TrainResult", "Candidate", "train", "load_train_config",
-           "segment_jacobians", "input_influence", "config_hash", "canonical_json", "training_hash"]
+           "segment_jacobians", "input_influence", "config_hash", "canonical_json", "training_hash",
+           "points_store"]
 
 _KEYS = {"plant", "plant_args", "ranges", "ranges_file", "forms", "orders", "basis", "ranks",
          "poly_inputs", "influence_tol", "influence_samples", "compression_tol",
@@ -255,13 +263,15 @@ def _gauss_legendre_01(k: int) -> tuple[np.ndarray, np.ndarray]:
 
 def segment_jacobians(plant: Plant, X: np.ndarray, U: np.ndarray, x0: np.ndarray, u0: np.ndarray,
                       nodes: int = 4, chunk_size: int = 1000, executor: Any = "serial",
+                      store: SampleStore | None = None,
                       ) -> tuple[np.ndarray, np.ndarray, list[FailedPoint]]:
     """Abar (N, n, n), Bbar (N, n, m): Jacobians averaged on the segment (x0, u0) -> (x, u).
 
     Abar = int_0^1 J_x(x0 + s (x - x0), u0 + s (u - u0)) ds by ``nodes``-point Gauss-Legendre
     (exact for plants polynomial of degree <= 2 nodes), complex step at each node. Then
     f(x, u) = f(x0, u0) + Abar (x - x0) + Bbar (u - u0). Points where a node fails are NaN and
-    reported (with the sample point and the node).
+    reported (with the sample point and the node). ``store``: resumable chunks of the node
+    evaluations (see :func:`points_store`).
     """
     X = np.asarray(X, float)
     U = np.asarray(U, float)
@@ -271,7 +281,8 @@ def segment_jacobians(plant: Plant, X: np.ndarray, U: np.ndarray, x0: np.ndarray
     dX, dU = X - x0, U - u0
     XN = (x0[None, None, :] + s[None, :, None] * dX[:, None, :]).reshape(-1, n)
     UN = (u0[None, None, :] + s[None, :, None] * dU[:, None, :]).reshape(-1, m)
-    res = evaluate_points(plant, XN, UN, "jacobians", chunk_size=chunk_size, executor=executor)
+    res = evaluate_points(plant, XN, UN, "jacobians", chunk_size=chunk_size, executor=executor,
+                          store=store)
     A = np.full((N * nodes, n, n), np.nan)
     B = np.full((N * nodes, n, m), np.nan)
     A[res.index] = res.A
@@ -289,6 +300,19 @@ def segment_jacobians(plant: Plant, X: np.ndarray, U: np.ndarray, x0: np.ndarray
         failed.append(FailedPoint(p, dict(zip(names, map(float, np.r_[X[p], U[p]]))),
                                   f"segment node s={s[fp.index % nodes]:.4f}: {fp.reason}"))
     return Abar, Bbar, failed
+
+
+def points_store(root: str | Path, base: Mapping[str, Any], what: str, chunk: int,
+                 *arrays: np.ndarray) -> SampleStore:
+    """The store under ``root`` for evaluations ``what`` of points given by ``arrays`` (their
+    bytes are hashed, so other points get another directory)."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    spec = {**dict(base), "what": what, "points": h.hexdigest()[:32], "chunk": int(chunk)}
+    return SampleStore(Path(root) / spec_hash(spec), spec)
 
 
 def input_influence(A: np.ndarray, B: np.ndarray, half_width: np.ndarray,
@@ -460,8 +484,10 @@ def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = N
         new_seg = None
         if "2step_exact" in cfg.forms:
             t = time.perf_counter()
+            seg_store = points_store(cfg.store, spec_base, f"segment jacobians, {cfg.quad_nodes} nodes",
+                                     cfg.sample_chunk, new.X, new.U, x0, u0) if cfg.store else None
             Ab, Bb, fl = segment_jacobians(plant, new.X, new.U, x0, u0, cfg.quad_nodes,
-                                           cfg.sample_chunk, cfg.executor)
+                                           cfg.sample_chunk, cfg.executor, store=seg_store)
             timings["sampling_s"] += time.perf_counter() - t
             ok = np.ones(len(new), dtype=bool)
             for fp in fl:
@@ -485,8 +511,10 @@ def train(cfg: TrainConfig, progress: Callable[[TrainProgress], None] | None = N
                     A_, B_ = new.A, new.B
                 else:
                     k = min(cfg.influence_samples, len(new))
+                    inf_store = points_store(cfg.store, spec_base, "influence jacobians", cfg.sample_chunk,
+                                             new.X[:k], new.U[:k]) if cfg.store else None
                     jac = evaluate_points(plant, new.X[:k], new.U[:k], "jacobians",
-                                          chunk_size=cfg.sample_chunk, executor="serial")
+                                          chunk_size=cfg.sample_chunk, executor="serial", store=inf_store)
                     for fp in jac.failed:
                         say(f"influence Jacobians: left out {fp}")
                     if len(jac) == 0:
