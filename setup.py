@@ -60,6 +60,7 @@ setup(
         ],
         'bench': ['pysindy'],
         'compression': ['lz4', 'zstandard'],
+        'fast': ['numba>=0.60'],
         'dask': ['dask[distributed]'],
     },
     zip_safe=True,

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..plants.base import SampleBox
+from .fast import build_rate_1step, jit_available
 from .basis import PolynomialBasis, TermEvaluator, to_monomial
 
 __all__ = ["FORMS", "sample_matrix", "fit_dense", "Gram", "SvdSolution", "solve_svd_rom",
@@ -306,7 +307,7 @@ class RomModel:
         self._build_eval()
 
     # --- evaluation tables (rebuilt after unpickling) --------------------------------------
-    _EVAL_KEYS = ("evaluator", "point_evaluator", "_Ce", "rate", "_batch_chunk")
+    _EVAL_KEYS = ("evaluator", "point_evaluator", "_Ce", "rate", "rate_numpy", "_batch_chunk")
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: v for k, v in self.__dict__.items() if k not in self._EVAL_KEYS}
@@ -407,7 +408,12 @@ class RomModel:
                 out += f0
                 return out
 
+        self.rate_numpy = rate
         self.rate = rate  # type: ignore[method-assign]
+        if form == "1step" and jit_available():
+            # one compiled call instead of ~8 numpy calls (rom/fast.py); same monomial form
+            self.rate = build_rate_1step(self.poly_index, center, inv_hw, mbasis.exponents[mono_terms],
+                                         mono_coef, n, m)
 
     # --- shapes and names -------------------------------------------------------------------
     @property
