@@ -39,3 +39,14 @@ def test_no_jit_switch_gives_the_numpy_path():
                          env={**__import__("os").environ, "HSV_ROM_SIM_NO_JIT": "1"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "True"
+
+
+@pytest.mark.skipif(not jit_available(), reason="numba not installed (the 'fast' extra)")
+def test_fused_rk4_step_is_bit_identical_to_the_generic_step():
+    from hsv_rom_sim.sim.integrators import rk4_step
+    m = load_model(default_model_path())
+    rng = np.random.default_rng(4)
+    n = m.n_states
+    for w in m.box.from_unit01(rng.random((200, m.box.dim))):
+        for dt in (1e-3, 2e-3, 1e-2):
+            assert np.array_equal(m.rate.rk4_step(w[:n], w[n:], dt), rk4_step(m.rate, w[:n], w[n:], dt))

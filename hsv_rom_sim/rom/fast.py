@@ -45,12 +45,13 @@ def factor_table(exponents: np.ndarray) -> np.ndarray:
 
 
 def _kernel():
+    """(rate kernel, fused RK4 kernel), compiled once per process (cached on disk)."""
     global _KERNEL
     if _KERNEL is None:
         from numba import njit
 
-        @njit(cache=True, fastmath=True)
-        def rate_1step(x, u, ci, cf, work):  # pragma: no cover - jitted
+        @njit(cache=True)
+        def eval_into(x, u, ci, cf, work, out):  # pragma: no cover - jitted
             # ci = [q, d, T, p, idx (d), factors (T p)]; cf = [center (d), inv_hw (d), C (q T)];
             # work = [z (d + 1), feat (T)]: few arguments, since each costs dispatch time
             q, d, T, p = ci[0], ci[1], ci[2], ci[3]
@@ -67,16 +68,45 @@ def _kernel():
                 for j in range(1, p):
                     f *= work[ci[fo + t * p + j]]
                 work[zo + t] = f
-            out = np.empty(q)
             co = 2 * d
             for i in range(q):
                 s = 0.0
                 for t in range(T):
                     s += cf[co + i * T + t] * work[zo + t]
                 out[i] = s
+
+        @njit(cache=True)
+        def rate_1step(x, u, ci, cf, work):  # pragma: no cover - jitted
+            out = np.empty(ci[0])
+            eval_into(x, u, ci, cf, work, out)
             return out
 
-        _KERNEL = rate_1step
+        @njit(cache=True)
+        def rk4_1step(x, u, dt, ci, cf, work):  # pragma: no cover - jitted
+            # the classical RK4 step of sim.integrators.rk4_step, operation for operation
+            n = x.shape[0]
+            k1 = np.empty(n)
+            k2 = np.empty(n)
+            k3 = np.empty(n)
+            k4 = np.empty(n)
+            xs = np.empty(n)
+            h2 = 0.5 * dt
+            eval_into(x, u, ci, cf, work, k1)
+            for i in range(n):
+                xs[i] = x[i] + h2 * k1[i]
+            eval_into(xs, u, ci, cf, work, k2)
+            for i in range(n):
+                xs[i] = x[i] + h2 * k2[i]
+            eval_into(xs, u, ci, cf, work, k3)
+            for i in range(n):
+                xs[i] = x[i] + dt * k3[i]
+            eval_into(xs, u, ci, cf, work, k4)
+            c = dt / 6.0
+            for i in range(n):
+                xs[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+            return xs
+
+        _KERNEL = (rate_1step, rk4_1step)
     return _KERNEL
 
 
@@ -88,7 +118,7 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
     exponents (T, d) and coef (n, T) are the model's exact monomial form; poly_index (d,) picks
     each polynomial input from [x; u]. Compiled on first use (cached on disk by numba).
     """
-    kern = _kernel()
+    kern, rk4 = _kernel()
     idx = np.asarray(poly_index, dtype=np.int64)
     factors = factor_table(exponents)
     C = np.asarray(coef, dtype=float)
@@ -104,5 +134,11 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
         """State rates (n,) at one state x (n,) and input u (m,): compiled single-point path."""
         return kern(x, u, ci, cf, work)
 
+    def rk4_step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """One classical RK4 step with u held, fused: equals sim.integrators.rk4_step(rate, ...)."""
+        return rk4(x, u, dt, ci, cf, work)
+
+    rate.rk4_step = rk4_step                               # found by FixedStepSim
     rate(np.zeros(n_states), np.zeros(n_inputs))          # compile (or load from the cache) now
+    rk4_step(np.zeros(n_states), np.zeros(n_inputs), 1e-3)
     return rate

@@ -86,6 +86,8 @@ class FixedStepSim:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: must be a finite number of seconds > 0, got {dt!r}")
         self.rate = _rate_of(rate, batched=False)
+        # a compiled model offers a fused RK4 step (rom/fast.py), identical to rk4_step(rate, ...)
+        self._rk4 = getattr(self.rate, "rk4_step", None)
         self.dt = float(dt)
         self.actuator = actuator
         self.envelope = envelope
@@ -113,7 +115,7 @@ class FixedStepSim:
         """Advance one step with fin command ``cmd`` (m,) [rad]; returns the step's status."""
         dt = self.dt
         fins = self.actuator.step(self.fins, cmd, dt)
-        x = rk4_step(self.rate, self.x, fins, dt)
+        x = self._rk4(self.x, fins, dt) if self._rk4 is not None else rk4_step(self.rate, self.x, fins, dt)
         if not math.isfinite(x.sum()):          # any NaN or Inf (or overflow) in the state
             self.status = StepStatus.DIVERGED
             return self.status
