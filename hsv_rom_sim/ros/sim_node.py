@@ -493,9 +493,9 @@ def _make_node_class():
             self._make_ros_entities()
             try:
                 self._start_stepper()
-                self._make_inputs()
                 self._setup_recording()
                 self._finish_setup()
+                self._make_inputs()
             except BaseException:
                 self.close()
                 raise
@@ -694,8 +694,10 @@ def _make_node_class():
             self.m_diag = DiagnosticArray()
 
         def _make_inputs(self) -> None:
-            """Command subscriptions and services: created once the stepper runs, so a command
-            publisher that waits for a subscriber (maneuver_node) starts when the sim does."""
+            """Command subscriptions and services: created last, once the stepper runs and the
+            bag is open, so a command publisher that waits for a subscriber (maneuver_node)
+            starts when the sim does, and no command waits in the keep-last-10 queue while
+            the node is still setting up (a full queue drops its oldest commands)."""
             qos = self.qos
             self.sub_cmd = self.create_subscription(Float64MultiArray, "fin_cmd", self._on_fin_cmd, qos)
             self.sub_joint = self.create_subscription(JointState, "fin_cmd_joint", self._on_fin_joint, qos)
@@ -745,8 +747,8 @@ def _make_node_class():
             topics = [(self.pub_odom.topic_name, Odometry), (self.pub_modal.topic_name, JointState),
                       (self.pub_fins.topic_name, JointState), (self.pub_imu.topic_name, Imu),
                       (self.pub_diag.topic_name, DiagnosticArray),
-                      (self.sub_cmd.topic_name, Float64MultiArray),
-                      (self.sub_joint.topic_name, JointState)]
+                      (self.resolve_topic_name("fin_cmd"), Float64MultiArray),
+                      (self.resolve_topic_name("fin_cmd_joint"), JointState)]
             if self.pub_clock is not None:
                 topics.append((self.pub_clock.topic_name, Clock))
             try:
