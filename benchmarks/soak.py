@@ -14,8 +14,10 @@ every 5 s and reports:
 - rss_growth_mb: node + stepper RSS at the end minus at the end of the warm-up (``--warmup-s``,
   default 30 s: DDS discovery, caches, first chunks), and each process's own;
 - missed_steps (steps abandoned beyond the node's catch-up budget, max_catchup_s = 0.5 s),
-  overruns (steps started more than one period late, then caught up), lateness p50/p99/max,
-  step compute time p50/p99, rtf (sim time / wall time);
+  overruns (steps started more than one period late, then caught up), step compute time and
+  lateness: the median over the run of the node's per-second p50 and p99 (from its own
+  /diagnostics, recorded in the bag) and the worst second's p99; rtf (sim time of the recorded
+  odometry / wall time between its first and last log time);
 - the bag: finished (opens with rosbags, which needs the summary and footer), its odometry has
   no hole (every 1/publish_rate, from 0 to the end), every command sent is in it, and both
   subscribers got the states.
@@ -113,10 +115,6 @@ def _stepper_of(pid: int) -> int | None:
     return None
 
 
-def _pct(a: np.ndarray, q: float) -> float:
-    return float(np.percentile(a, q)) if a.size else float("nan")
-
-
 def run(minutes: float, step_rate: float, cmd_rate: float, warmup_s: float, work: Path) -> dict:
     import rclpy
     from std_msgs.msg import Float64MultiArray
@@ -124,12 +122,11 @@ def run(minutes: float, step_rate: float, cmd_rate: float, warmup_s: float, work
     from hsv_rom_sim.rom.model_file import load_model
     duration = minutes * 60.0
     u0 = np.asarray(load_model().trim[1], dtype=float)
-    log = work / "timing.npz"
     bags = work / "bags"
     node_cmd = [sys.executable, "-m", "hsv_rom_sim.ros.sim_node", "--ros-args",
                 "-p", f"step_rate_hz:={float(step_rate)}", "-p", "publish_rate_hz:=100.0",
                 "-p", f"duration_s:={duration}", "-p", "record:=true", "-p", f"bag_directory:={bags}",
-                "-p", "bag_name:=soak", "-p", f"timing_log:={log}", "-p", "envelope_ignore:=['x', 'y']"]
+                "-p", "bag_name:=soak", "-p", "envelope_ignore:=['x', 'y']"]
     subs = [subprocess.Popen([sys.executable, "-c", SUBSCRIBER, f"soak_sub{i}"], stdin=subprocess.PIPE,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for i in (1, 2)]
     node_out = open(work / "sim_node.log", "w")
@@ -158,6 +155,7 @@ def run(minutes: float, step_rate: float, cmd_rate: float, warmup_s: float, work
             if publishing:
                 t = i * period
                 m = Float64MultiArray(data=(u0 + amp * math.sin(2 * math.pi * 0.5 * t)).tolist())
+                m.layout.data_offset = i              # the command's index (the node ignores it)
                 pub.publish(m)
                 sent += 1
                 i += 1
@@ -207,30 +205,48 @@ def run(minutes: float, step_rate: float, cmd_rate: float, warmup_s: float, work
             res["rss_growth_stepper_mb"] = (last[2] - base[2]) / 1024
             res["rss_growth_mb"] = res["rss_growth_node_mb"] + res["rss_growth_stepper_mb"]
             res["rss_window_s"] = [float(base[0]), float(after[-1, 0])]
-    # timing
-    d = np.load(log)
-    su, late = d["step_us"], d["lateness_us"]
-    K = int(d["final_k"])
-    run_s = (int(d["last_step_ns"]) - int(d["run_start_ns"])) * 1e-9
-    res.update({"steps": K, "missed_steps": int(d["missed_steps"]), "overruns": int(d["overruns"]),
-                "step_us_p50": _pct(su, 50), "step_us_p99": _pct(su, 99), "step_us_max": float(su.max()),
-                "lateness_us_p50": _pct(late, 50), "lateness_us_p99": _pct(late, 99),
-                "lateness_us_max": float(late.max()), "rtf": K / step_rate / run_s if run_s > 0 else math.nan})
-    # the bag
+    # the bag: states, commands and the node's own timing diagnostics (no timing log: its buffer
+    # would grow the stepper's memory)
     bag = bags / "soak"
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
-    stamps, n_cmd, counts = [], 0, {}
+    stamps, logt, cmd_idx, timing = [], [], [], []
     with Reader(bag) as r:                         # needs the summary and the footer
         counts = {c.topic: c.msgcount for c in r.connections}
-        odom_conn = [c for c in r.connections if c.topic == "/odom"]
-        for conn, _t, raw in r.messages(connections=odom_conn):
+        want = [c for c in r.connections if c.topic in ("/odom", "/fin_cmd", "/diagnostics")]
+        for conn, t_ns, raw in r.messages(connections=want):
             m = ts.deserialize_cdr(raw, conn.msgtype)
-            stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)
-        n_cmd = counts.get("/fin_cmd", 0)
+            if conn.topic == "/odom":
+                stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)
+                logt.append(t_ns)
+            elif conn.topic == "/fin_cmd":
+                cmd_idx.append(int(m.layout.data_offset))
+            else:
+                for stt in m.status:
+                    if stt.name == "sim_node: timing":
+                        timing.append({kv.key: kv.value for kv in stt.values})
+    n_cmd = len(cmd_idx)
     st = np.array(stamps)
     gaps = np.diff(st)
+    last = timing[-1]
+
+    def col(key: str) -> np.ndarray:
+        a = np.array([float(t[key]) for t in timing if t.get(key, "nan") != "nan"])
+        return a[np.isfinite(a)]
+    lt = np.array(logt, dtype=np.int64)
+    grid = st >= 1.0                               # past the start-up states published at once
+    wall_s = (lt[grid][-1] - lt[grid][0]) * 1e-9
+    res.update({"steps": int(last["steps"]), "missed_steps": int(last["missed_steps"]),
+                "overruns": int(last["overruns"]), "ring_dropped": int(last["ring_dropped"]),
+                "step_us_p50": float(np.median(col("step_us_p50"))),
+                "step_us_p99": float(np.median(col("step_us_p99"))),
+                "step_us_p99_worst_second": float(col("step_us_p99").max()),
+                "lateness_us_p50": float(np.median(col("lateness_us_p50"))),
+                "lateness_us_p99": float(np.median(col("lateness_us_p99"))),
+                "lateness_us_p99_worst_second": float(col("lateness_us_p99").max()),
+                "rtf": (st[grid][-1] - st[grid][0]) / wall_s if wall_s > 0 else math.nan,
+                "commands_missing": sorted(set(range(sent)) - set(cmd_idx))[:50]})
     res["bag"] = {"path": str(bag), "message_counts": counts, "odom_first_s": float(st[0]),
                   "odom_last_s": float(st[-1]), "odom_max_gap_s": float(gaps.max()),
                   "odom_monotonic": bool(np.all(gaps > 0)), "fin_cmd_recorded": n_cmd,
@@ -287,10 +303,14 @@ def main(argv: list[str] | None = None) -> int:
                                                 f"{res.get('rss_growth_stepper_mb', math.nan):+.2f}"),
             ("rss growth total [MB]", f"{res.get('rss_growth_mb', math.nan):+.2f}"),
             ("missed steps", str(res["missed_steps"])), ("overruns", str(res["overruns"])),
-            ("step us p50 / p99 / max", f"{res['step_us_p50']:.1f} / {res['step_us_p99']:.1f} / {res['step_us_max']:.0f}"),
-            ("lateness us p50 / p99 / max", f"{res['lateness_us_p50']:.1f} / {res['lateness_us_p99']:.1f} / "
-                                            f"{res['lateness_us_max']:.0f}"),
-            ("commands sent / in the bag", f"{res['commands_sent']} / {res['bag']['fin_cmd_recorded']}"),
+            ("step us p50 / p99 / worst-second p99", f"{res['step_us_p50']:.1f} / {res['step_us_p99']:.1f} / "
+                                                     f"{res['step_us_p99_worst_second']:.0f}"),
+            ("lateness us p50 / p99 / worst-second p99", f"{res['lateness_us_p50']:.1f} / "
+                                                         f"{res['lateness_us_p99']:.1f} / "
+                                                         f"{res['lateness_us_p99_worst_second']:.0f}"),
+            ("ring dropped (states lost to the publisher)", str(res["ring_dropped"])),
+            ("commands sent / in the bag", f"{res['commands_sent']} / {res['bag']['fin_cmd_recorded']}"
+                                           + (f" (missing: {res['commands_missing']})" if res["commands_missing"] else "")),
             ("bag odom msgs / max gap [s]", f"{res['bag']['message_counts'].get('/odom', 0)} / "
                                            f"{res['bag']['odom_max_gap_s']:.4f}"),
             ("bag MB", f"{res['bag']['bytes'] / 1e6:.1f}")]

@@ -1183,7 +1183,11 @@ def main(args: Sequence[str] | None = None) -> int:
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         try:
-            ex.spin_until_future_complete(node.done)
+            # spin_once in a loop, not spin_until_future_complete: rclpy 7.1 adds a done-callback
+            # to the future on every wake-up there, a leak of ~20 KB/s at 1 kHz that a run of
+            # hours cannot afford (benchmarks/soak.py)
+            while not node.done.done():
+                ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception:   # noqa: BLE001
