@@ -6,7 +6,8 @@ Runs sim_node on the shipped model (step ``--step-rate`` Hz, publish 100 Hz, rec
 warn; x and y, which no rate of the model depends on, left out of the envelope check because
 any flight leaves their box) for ``--minutes`` of sim time (``duration_s``, so the node ends the
 run and finishes the bag itself), while this process publishes fin commands at ``--cmd-rate``
-Hz (a symmetric +-0.05 deg, 0.5 Hz pitch sine about the trim, which keeps the model inside its
+Hz until 1 s before the end (reliable, keep-last 100 like the node's command subscription; a
+symmetric +-0.05 deg, 0.5 Hz pitch sine about the trim, which keeps the model inside its
 training box for the whole run) and two subscriber processes take odom, imu, fin_state and
 modal_states. It samples the resident memory (VmRSS) of the node and of its stepping process
 every 5 s and reports:
@@ -132,7 +133,10 @@ def run(minutes: float, step_rate: float, cmd_rate: float, warmup_s: float, work
     node_out = open(work / "sim_node.log", "w")
     rclpy.init()
     pubnode = rclpy.create_node("soak_commands")
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    # keep-last 100 like the node's command subscription: a stall of the node's whole process
+    # (the host pauses processes up to ~150 ms) must not overwrite unacknowledged commands in
+    # the publisher's own history (keep-last 10 would, at 100 Hz)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
     pub = pubnode.create_publisher(Float64MultiArray, "/fin_cmd", qos)
     node = subprocess.Popen(node_cmd, stdout=node_out, stderr=subprocess.STDOUT, text=True)
     samples: list[tuple[float, int, int]] = []

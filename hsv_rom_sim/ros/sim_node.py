@@ -24,8 +24,10 @@ Topics (relative names resolve in the node's namespace)
                          p50/p99, lateness, overruns, missed steps), envelope status per
                          variable, commands (accepted, rejected by reason), recording.
 - out ``/clock``         rosgraph_msgs/Clock (``publish_clock``): the latest published sim time.
-QoS: every topic, in and out, reliable, keep-last 10, volatile. A best-effort command
-publisher does not match (reliable subscriptions need reliable publishers).
+QoS: every topic, in and out, reliable, keep-last 10, volatile; the command subscriptions keep
+the last 100 (a host stall of up to 1 s at 100 Hz loses no command and no command record, and
+under a flood the backlog, hence the delay of the newest command, stays bounded). A best-effort
+command publisher does not match (reliable subscriptions need reliable publishers).
 
 Services: ``~/reset`` (std_srvs/Trigger: back to the initial condition at t = 0, command back
 to the initial fins; a paused node stays paused), ``~/pause`` (std_srvs/SetBool: true pauses,
@@ -150,6 +152,9 @@ READ_ONLY_WHY = {
     "stepper_priority": "the scheduling class is set once at start-up",
     "timing_log": "the stepping process opens its log at start-up",
 }
+
+#: Depth of the command subscriptions' queues (the other topics keep the last 10).
+COMMAND_QUEUE_DEPTH = 100
 
 #: QoS of every topic (reliable, keep-last 10, volatile), as the bag's offered_qos_profiles.
 STATE_QOS_DICT = {"history": "keep_last", "depth": 10, "reliability": "reliable",
@@ -698,7 +703,8 @@ def _make_node_class():
             bag is open, so a command publisher that waits for a subscriber (maneuver_node)
             starts when the sim does, and no command waits in the keep-last-10 queue while
             the node is still setting up (a full queue drops its oldest commands)."""
-            qos = self.qos
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=COMMAND_QUEUE_DEPTH,
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
             self.sub_cmd = self.create_subscription(Float64MultiArray, "fin_cmd", self._on_fin_cmd, qos)
             self.sub_joint = self.create_subscription(JointState, "fin_cmd_joint", self._on_fin_joint, qos)
             self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
