@@ -55,12 +55,12 @@ def _stamp(m):
 
 
 @contextlib.contextmanager
-def _sim(params, name):
+def _sim(params, name, ignore=IGNORE):
     """A sim_node with a listener on its states and diagnostics and a fin_cmd publisher."""
     lis = Listener(name)
     for t, c in {**STATE_TOPICS, "/diagnostics": DiagnosticArray}.items():
         lis.listen(t, c)
-    proc = start_node(model_params() + [IGNORE, "diagnostics_rate_hz:=20.0"] + params)
+    proc = start_node(model_params() + [ignore, "diagnostics_rate_hz:=20.0"] + params)
     run = {"lis": lis, "proc": proc, "out": ""}
     try:
         lis.wait_for(lambda: bool(lis.messages("/diagnostics")) or proc.poll() is not None, 90, "sim_node")
@@ -109,6 +109,19 @@ def test_warn_initial_condition_outside_the_box_is_an_error_from_the_start():
         assert s.level == DiagnosticStatus.ERROR and "q high" in s.message and "above max" in v["q"]
         assert lis.call(Trigger, "/sim_node/step", Trigger.Request()).success       # warn: it steps
     assert "the initial condition is outside the training box (q high)" in r["out"]
+
+
+def test_warn_a_variable_the_model_does_not_take_is_only_a_warning():
+    x_max = float(MODEL.box.hi[MODEL.box.index("x")])
+    assert "x" not in MODEL.poly_inputs
+    with _sim([f"initial_state.x:={x_max + 100.0}", "start_paused:=true"], "env_x",
+              ignore="envelope_ignore:=['']") as r:
+        lis = r["lis"]
+        lis.wait_for(lambda: _diag(lis, "sim_node: envelope")[0] is not None, 20, "diagnostics")
+        s, v = _diag(lis, "sim_node: envelope")
+        assert s.level == DiagnosticStatus.WARN, s.message
+        assert "x high" in s.message and "not inputs of the model's polynomials" in s.message
+        assert v["outside"] == "x"
 
 
 def test_warn_extrapolation_to_divergence_holds_the_last_finite_state_and_publishes_no_nan():
