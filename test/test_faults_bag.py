@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain
+from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain, diag as _diag, stamp as _stamp
 
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy")
@@ -36,18 +36,6 @@ from hsv_rom_sim.bag.reader import BagReader  # noqa: E402
 @pytest.fixture(scope="module", autouse=True)
 def _own_domain():
     use_own_domain(157)
-
-
-def _diag(lis, name):
-    for arr in reversed(lis.messages("/diagnostics")):
-        for s in arr.status:
-            if s.name == name:
-                return s, {kv.key: kv.value for kv in s.values}
-    return None, {}
-
-
-def _stamp(m):
-    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
 
 
 def _recording_error(lis):

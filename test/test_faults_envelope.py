@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain
+from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain, diag as _diag, stamp as _stamp
 from test_faults_commands import STATE_TOPICS, assert_all_published_finite
 
 pytestmark = pytest.mark.ros
@@ -40,18 +40,6 @@ IGNORE = "envelope_ignore:=['x', 'y']"
 @pytest.fixture(scope="module", autouse=True)
 def _own_domain():
     use_own_domain(149)
-
-
-def _diag(lis, name):
-    for arr in reversed(lis.messages("/diagnostics")):
-        for s in arr.status:
-            if s.name == name:
-                return s, {kv.key: kv.value for kv in s.values}
-    return None, {}
-
-
-def _stamp(m):
-    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
 
 
 @contextlib.contextmanager

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain
+from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain, diag as _diag, stamp as _stamp
 
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy")
@@ -35,18 +35,6 @@ DEG = math.pi / 180.0
 @pytest.fixture(scope="module", autouse=True)
 def _own_domain():
     use_own_domain(131)
-
-
-def _stamp(m):
-    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-
-
-def _diag(lis, name):
-    for arr in reversed(lis.messages("/diagnostics")):
-        for s in arr.status:
-            if s.name == name:
-                return s, {kv.key: kv.value for kv in s.values}
-    return None, {}
 
 
 def _exit_of(params, timeout=120):

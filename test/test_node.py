@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain
+from test_node_harness import Listener, model_params, start_node, stop_node, use_own_domain, stamp as _stamp
 
 
 
@@ -117,10 +117,6 @@ def _send(r, cmd=None, joint=None, valid=True):
     r["sent"][0 if valid else 1] += 1
     want = tuple(r["sent"])
     lis.wait_for(lambda: _counts(lis) == want, 10, f"the node to count commands {want}")
-
-
-def _stamp(m):
-    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
 
 
 def _latest_status(lis, name, after=0.0):

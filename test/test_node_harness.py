@@ -61,6 +61,20 @@ def stop_node(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float =
     return proc.returncode, out
 
 
+def diag(lis: "Listener", name: str) -> tuple[Any, dict[str, str]]:
+    """The newest DiagnosticStatus called ``name`` received on /diagnostics and its key-values."""
+    for arr in reversed(lis.messages("/diagnostics")):
+        for s in arr.status:
+            if s.name == name:
+                return s, {kv.key: kv.value for kv in s.values}
+    return None, {}
+
+
+def stamp(m: Any) -> float:
+    """A message's header stamp in seconds."""
+    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+
+
 class Listener:
     """A test node spinning in a background thread; ``got[topic]`` lists received messages."""
 

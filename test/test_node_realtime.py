@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from test_node_harness import REFERENCE, REPO, Listener, model_params, start_node, stop_node, use_own_domain
+from test_node_harness import REFERENCE, REPO, Listener, model_params, start_node, stop_node, use_own_domain, diag as _diag, stamp as _stamp
 
 from hsv_rom_sim.ros.sim_node import DEFAULTS, ParameterError, validate_config
 
@@ -73,18 +73,6 @@ def _exit_of(p, timeout=120):
     """Wait for a node that ends by itself; (exit code, output)."""
     out = p.communicate(timeout=timeout)[0]
     return p.returncode, out
-
-
-def _stamp(m):
-    return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-
-
-def _diag(lis, name):
-    for arr in reversed(lis.messages("/diagnostics")):
-        for s in arr.status:
-            if s.name == name:
-                return s, {kv.key: kv.value for kv in s.values}
-    return None, {}
 
 
 @pytest.mark.ros
