@@ -44,6 +44,7 @@ def main() -> None:
     ap.add_argument("--order", type=int, default=4)
     ap.add_argument("--chunk", type=int, default=10_000, help="points per sampling chunk")
     ap.add_argument("--executor", default="local", choices=["local", "dask"])
+    ap.add_argument("--repeats", type=int, default=3, help="alternating 1- and 2-worker sampling runs")
     args = ap.parse_args()
     plant = load_plant("ic3x")
     box = plant.default_box()
@@ -60,19 +61,24 @@ def main() -> None:
         ex1.warm(plant)
         ex2.warm(plant)
     out: dict = {"samples": args.samples, "order": args.order, "executor": args.executor}
+    t1s, t2s = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        t = time.perf_counter()
-        with ProgressBar("sampling, 1 worker", args.samples) as bar:
-            s1 = sample(plant, box, args.samples, 1, store_dir=os.path.join(tmp, "w1"), chunk_size=args.chunk,
-                        executor=ex1, progress=bar)
-        t1 = time.perf_counter() - t
-        t = time.perf_counter()
-        with ProgressBar("sampling, 2 workers", args.samples) as bar:
-            s2 = sample(plant, box, args.samples, 1, store_dir=os.path.join(tmp, "w2"), chunk_size=args.chunk,
-                        executor=ex2, progress=bar)
-        t2 = time.perf_counter() - t
+        for rep in range(args.repeats):          # alternate 1 and 2 workers; medians and ratios
+            t = time.perf_counter()
+            with ProgressBar(f"sampling, 1 worker ({rep + 1}/{args.repeats})", args.samples) as bar:
+                s1 = sample(plant, box, args.samples, 1, store_dir=os.path.join(tmp, f"w1_{rep}"),
+                            chunk_size=args.chunk, executor=ex1, progress=bar)
+            t1s.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            with ProgressBar(f"sampling, 2 workers ({rep + 1}/{args.repeats})", args.samples) as bar:
+                s2 = sample(plant, box, args.samples, 1, store_dir=os.path.join(tmp, f"w2_{rep}"),
+                            chunk_size=args.chunk, executor=ex2, progress=bar)
+            t2s.append(time.perf_counter() - t)
+    t1, t2 = float(np.median(t1s)), float(np.median(t2s))
     assert np.array_equal(s1.Xdot, s2.Xdot), "1- and 2-worker samples must be identical"
-    out.update(sample_s=t2, sample_s_1_worker=t1, worker_scaling=t1 / t2, failed_points=len(s2.failed))
+    out.update(sample_s=t2, sample_s_1_worker=t1,
+               worker_scaling=float(np.median(np.array(t1s) / np.array(t2s))),
+               worker_scaling_runs=[a / b for a, b in zip(t1s, t2s)], failed_points=len(s2.failed))
     keep = [i for i, n in enumerate(box.names) if n not in DROPPED]
     sub = box.subset([box.names[i] for i in keep])
     basis = PolynomialBasis(len(keep), args.order, "legendre")
@@ -100,7 +106,7 @@ def main() -> None:
                test_nrmse_max=float(err.max()), test_nrmse_by_state=dict(zip(plant.state_names, err.tolist())))
     print(f"{'figure':26s} {'value':>14s}")
     for k, v in out.items():
-        if not isinstance(v, dict):
+        if not isinstance(v, (dict, list)):
             print(f"{k:26s} {v:>14.6g}" if isinstance(v, float) else f"{k:26s} {v!s:>14s}")
     print("targets: peak_rss_mb <= 8000 ->", "met" if out["peak_rss_mb"] <= 8000 else "NOT met",
           "| worker_scaling >= 1.7 ->", "met" if out["worker_scaling"] >= 1.7 else "NOT met")
