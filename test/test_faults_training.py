@@ -118,10 +118,14 @@ def _rate_chunks(log):
 
 
 def _same_model(path, ref):
+    """Same terms, and coefficients equal to round-off: the samples are the same bits (the
+    resumed run reuses them), but a multi-threaded BLAS may sum the Gram matrix in another order
+    from run to run (seen: 1e-17 differences in coefficients of size 1e-15)."""
     m = load_model(path)
     assert (m.form, m.order, m.poly_inputs) == (ref.form, ref.order, ref.poly_inputs)
-    assert np.array_equal(m.terms, ref.terms) and np.array_equal(m.coef, ref.coef)
-    assert m.metrics["test"]["nrmse_max"] == ref.metrics["test"]["nrmse_max"]
+    assert np.array_equal(m.terms, ref.terms)
+    np.testing.assert_allclose(m.coef, ref.coef, rtol=0, atol=1e-10 * np.abs(ref.coef).max())
+    assert m.metrics["test"]["nrmse_max"] == pytest.approx(ref.metrics["test"]["nrmse_max"], rel=1e-6, abs=1e-9)
     assert m.info["config_hash"] == ref.info["config_hash"]
 
 
