@@ -35,7 +35,11 @@ RateFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 def rk4_step(rate: RateFn, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    """One classical RK4 step of x' = rate(x, u) with u held; x (n,), u (m,)."""
+    """One classical RK4 step of x' = rate(x, u) with u held.
+
+    Shape-agnostic: x (n,), u (m,) with a single-point ``rate``, or a batch X (N, n), U (N, m)
+    with a batched ``rates`` (N, n) -> (N, n).
+    """
     h2 = 0.5 * dt
     k1 = rate(x, u)
     k2 = rate(x + h2 * k1, u)
@@ -44,14 +48,8 @@ def rk4_step(rate: RateFn, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarra
     return x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def rk4_step_batch(rates: RateFn, X: np.ndarray, U: np.ndarray, dt: float) -> np.ndarray:
-    """One RK4 step for a batch: X (N, n), U (N, m), ``rates`` batched (N, n) -> (N, n)."""
-    h2 = 0.5 * dt
-    k1 = rates(X, U)
-    k2 = rates(X + h2 * k1, U)
-    k3 = rates(X + h2 * k2, U)
-    k4 = rates(X + dt * k3, U)
-    return X + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+#: The batched step is the same arithmetic on (N, n) arrays.
+rk4_step_batch = rk4_step
 
 
 class StepStatus(IntEnum):
