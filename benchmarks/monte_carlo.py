@@ -12,7 +12,6 @@ reference runs are also compared with their ROM runs by eq. 16.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from hsv_rom_sim.campaign.run import _initial_conditions, draw_dispersions, fly_
 from hsv_rom_sim.sim.dynamics import load_dynamics
 from hsv_rom_sim.sim.maneuvers import schedule_from_config
 from hsv_rom_sim.util.threads import single_blas_thread
+from _figures import print_figures, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,15 +84,10 @@ def main() -> None:
         "reference_max_norm_error": res.reference["max_norm_error"],
         "reference_mean_norm_error": res.reference["mean_norm_error"],
     }
-    print(f"{'figure':40s} {'value':>14s}")
-    for k, v in out.items():
-        if not isinstance(v, dict):
-            print(f"{k:40s} {v:>14.6g}" if isinstance(v, float) else f"{k:40s} {v!s:>14s}")
+    print_figures(out, 40)
     print("targets: campaign_s <= 60 ->", "met" if campaign_s <= 60 else "NOT met",
           "| vs_reference >= 300 ->", "met" if out["vs_reference"] >= 300 else "NOT met")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+    write_json(out, args.json)
 
 
 if __name__ == "__main__":

@@ -8,14 +8,13 @@ Both rates are measured in the same run, alternating, and the medians are quoted
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
-import numpy as np
 
 from hsv_rom_sim.plants import SpringMassChain
 from hsv_rom_sim.sampling import complex_step_jacobians, latin_hypercube, sample
+from _figures import print_figures, write_json
 
 
 def main() -> None:
@@ -56,13 +55,9 @@ def main() -> None:
         "pool_sample_points_per_s": args.points / pool_s,
         "repeats": args.repeats,
     }
-    print(f"{'figure':32s} {'value':>14s}")
-    for k, v in out.items():
-        print(f"{k:32s} {v:>14.6g}" if isinstance(v, float) else f"{k:32s} {v!s:>14s}")
+    print_figures(out, 32)
     print("target: batch_speedup >= 20 ->", "met" if out["batch_speedup"] >= 20 else "NOT met")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+    write_json(out, args.json)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ compares sampling speed, not process start-up. The fit runs in the main process 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import tempfile
@@ -26,6 +25,7 @@ from hsv_rom_sim.rom.basis import PolynomialBasis
 from hsv_rom_sim.rom.svd_rom import Gram, solve_svd_rom
 from hsv_rom_sim.sampling import LocalExecutor, sample
 from hsv_rom_sim.util.progress import ProgressBar
+from _figures import print_figures, write_json
 
 DROPPED = ("x", "y")          # enter no rate of the flat-Earth plant (docs/plant-model.md)
 
@@ -104,15 +104,10 @@ def main() -> None:
     out.update(fit_s=fit_s, terms=basis.n_terms, gram_mb=gram.G.nbytes / 2 ** 20,
                peak_rss_mb=max(self_mb, child_mb), peak_rss_mb_main=self_mb, peak_rss_mb_workers=child_mb,
                test_nrmse_max=float(err.max()), test_nrmse_by_state=dict(zip(plant.state_names, err.tolist())))
-    print(f"{'figure':26s} {'value':>14s}")
-    for k, v in out.items():
-        if not isinstance(v, (dict, list)):
-            print(f"{k:26s} {v:>14.6g}" if isinstance(v, float) else f"{k:26s} {v!s:>14s}")
+    print_figures(out, 26)
     print("targets: peak_rss_mb <= 8000 ->", "met" if out["peak_rss_mb"] <= 8000 else "NOT met",
           "| worker_scaling >= 1.7 ->", "met" if out["worker_scaling"] >= 1.7 else "NOT met")
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+    write_json(out, args.json)
 
 
 if __name__ == "__main__":
