@@ -1,9 +1,13 @@
 """Issue #2 figures: batched vs one-point complex-step Jacobians of the chain (8 masses, order 4).
 
-    python benchmarks/sampling.py [--json out.json] [--points 20000] [--repeats 5]
+    python benchmarks/sampling.py [--json out.json] [--points 20000] [--batch 1000] [--repeats 5]
 
-Both rates are measured in the same run, alternating, and the medians are quoted; the ratio
-``batch_speedup`` is the median of per-repeat ratios.
+``jacobian_points_per_s`` is the batched rate as the sampler runs it: the points in calls of
+``--batch`` points (the sampler's default ``chunk_size``, 1000). ``jacobian_points_per_s_loop``
+is one point per call. ``jacobian_points_per_s_single_call`` puts all points in one call: its
+output (43 MB at 20,000 points) is above glibc's 32 MB mmap threshold, so every call pays fresh
+page faults, which is why the sampler works in chunks. All three are measured in the same run,
+alternating, and medians are quoted; ``batch_speedup`` is the median of per-repeat ratios.
 """
 from __future__ import annotations
 
@@ -21,18 +25,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json")
     ap.add_argument("--points", type=int, default=20000)
+    ap.add_argument("--batch", type=int, default=1000, help="points per batched call")
     ap.add_argument("--loop-points", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     plant = SpringMassChain(n_masses=8, order=4)
     Z = latin_hypercube(plant.default_box(), args.points, 1)
     X, U = Z[:, :16], Z[:, 16:]
-    batch, loop, ratio = [], [], []
+    batch, single, loop, ratio = [], [], [], []
     complex_step_jacobians(plant, X[:100], U[:100])
+    P = args.batch
     for _ in range(args.repeats):
         t = time.perf_counter()
-        complex_step_jacobians(plant, X, U)
+        for s in range(0, args.points, P):
+            complex_step_jacobians(plant, X[s:s + P], U[s:s + P])
         b = args.points / (time.perf_counter() - t)
+        t = time.perf_counter()
+        complex_step_jacobians(plant, X, U)
+        single.append(args.points / (time.perf_counter() - t))
         k = args.loop_points
         t = time.perf_counter()
         for i in range(k):
@@ -48,7 +58,9 @@ def main() -> None:
     out = {
         "plant": "chain n_masses=8 order=4",
         "points": args.points,
+        "batch_points_per_call": P,
         "jacobian_points_per_s": statistics.median(batch),
+        "jacobian_points_per_s_single_call": statistics.median(single),
         "jacobian_points_per_s_loop": statistics.median(loop),
         "batch_speedup": statistics.median(ratio),
         "batch_speedup_min": min(ratio),

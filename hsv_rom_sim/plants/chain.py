@@ -122,13 +122,14 @@ class SpringMassChain(Plant):
         t = self.spring_force(e)                     # tension of each link (N, n)
         de *= self.damping
         t += de
-        out = np.empty(X.shape, dtype=np.result_type(X, U, float))
+        out = np.empty_like(X, dtype=np.result_type(X, U, float))   # keeps X's memory layout
         out[:, :n] = X[:, n:]
         acc = out[:, n:]
         np.negative(t, out=acc)
         acc[:, :-1] += t[:, 1:]
         acc[:, -1] += U[:, 0]
-        acc *= 1.0 / self.mass_kg
+        if self.mass_kg != 1.0:                      # (x 1.0 is exact: skip the pass)
+            acc *= 1.0 / self.mass_kg
         return out
 
     def jacobian_sparsity(self) -> np.ndarray:

@@ -1,8 +1,9 @@
 """State matrices A = df/dx and B = df/du by the complex-step method (paper eqs. 3-4).
 
 For a batch of N points, every column of every point is one complex evaluation of the plant:
-the (N, n+m) points are copied n+m times with i*h added on one coordinate each, reshaped to
-(N (n+m), n+m) and evaluated in one call, processed in memory-bounded chunks of points.
+the (N, n+m) points are copied once per colour (a set of columns that touch disjoint rows of
+the plant's declared sparsity, or each column alone) with i*h added on the colour's coordinates,
+laid out column-contiguous and evaluated in one call per memory-bounded chunk of points.
 Step h = 1e-30 by default (much smaller steps make intermediate imaginary parts subnormal; see
 Martins, Sturdza and Alonso, ACM TOMS 29(3), 2003). A central finite-difference variant serves
 plants that cannot take complex input.
@@ -48,15 +49,23 @@ def column_groups(sparsity: np.ndarray | None, width: int) -> np.ndarray:
 
 
 def _colouring(plant: Plant, w: int, h: float):
-    """(sparsity mask or None, column group (w,), complex steps (G, w)), cached on the plant."""
+    """(column group (w,), complex steps (G, w), gather src, scatter dst), cached on the plant.
+
+    ``src`` indexes the colour-major imaginary parts (row i * G + g of the evaluated rates) and
+    ``dst`` the flat (i * w + j) entries of J, one pair per structural non-zero (all n * w
+    entries when the plant declares no sparsity).
+    """
     cached = getattr(plant, "_complex_step_colouring", None)
     if cached is None or cached[0] != (w, h):
         sparsity = plant.jacobian_sparsity()
         group = column_groups(sparsity, w)
-        step = np.zeros((int(group.max()) + 1, w))
+        G = int(group.max()) + 1
+        step = np.zeros((G, w))
         step[group, np.arange(w)] = h                             # one direction per colour
-        mask = None if sparsity is None else np.asarray(sparsity, dtype=bool)
-        cached = ((w, h), mask, group, 1j * step)
+        n = plant.n_states
+        S = np.ones((n, w), dtype=bool) if sparsity is None else np.asarray(sparsity, dtype=bool)
+        ii, jj = np.nonzero(S)
+        cached = ((w, h), group, 1j * step, ii * G + group[jj], ii * w + jj)
         try:
             plant._complex_step_colouring = cached
         except AttributeError:
@@ -80,17 +89,24 @@ def complex_step_jacobians(plant: Plant, X: np.ndarray, U: np.ndarray, h: float 
     m = U.shape[1]
     w = n + m
     Z = np.concatenate([X, U], axis=1)
-    J = np.empty((N, n, w))
-    mask, group, step = _colouring(plant, w, h)
+    group, step, src, dst = _colouring(plant, w, h)
     G = step.shape[0]
+    J = np.zeros((N, n, w))
+    Jf = J.reshape(N, n * w)
     per = _points_per_chunk(G, max_rows)
+    inv_h = 1.0 / h
     for s in range(0, N, per):
-        zc = (Z[s:s + per, None, :] + step).reshape(-1, w)       # (k G, w)
-        fc = plant.evaluate(zc[:, :n], zc[:, n:])               # (k G, n)
-        D = fc.imag.reshape(-1, G, n).transpose(0, 2, 1)         # D[k, i, g] = h sum_{j in g} J_ij
-        out = J[s:s + per]
-        np.take(D, group, axis=2, out=out)                       # (k, n, w)
-        out *= (1.0 / h) if mask is None else mask * (1.0 / h)
+        z = Z[s:s + per]
+        k = z.shape[0]
+        # perturbed points, colour-major and column-contiguous (each variable a contiguous
+        # vector of G k values: elementwise plant arithmetic runs at full vector speed)
+        zt = np.empty((w, G, k), dtype=complex)
+        zt[...] = z.T[:, None, :]
+        zt += step.T[:, :, None]
+        zc = zt.reshape(w, G * k).T                               # (G k, w), row g k + p
+        fc = plant.evaluate(zc[:, :n], zc[:, n:])                 # (G k, n)
+        D = fc.T.imag.reshape(n * G, k)                           # D[i G + g, p] = h sum_{j in g} J_ij
+        Jf[s:s + k, dst] = (D[src] * inv_h).T
     return J[:, :, :n], J[:, :, n:]
 
 
