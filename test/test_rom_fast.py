@@ -5,13 +5,54 @@ import sys
 import numpy as np
 import pytest
 
-from hsv_rom_sim.rom.fast import factor_table, jit_available
+from hsv_rom_sim.rom.basis import PolynomialBasis
+from hsv_rom_sim.rom.fast import build_rate_1step, jit_available, monomial_runs
 from hsv_rom_sim.rom.model_file import default_model_path, load_model
+from hsv_rom_sim.sim.actuator import FinActuator
+from hsv_rom_sim.sim.integrators import StepStatus, simulate_rk4
+
+needs_jit = pytest.mark.skipif(not jit_available(), reason="numba not installed (the 'fast' extra)")
 
 
-def test_factor_table():
-    ex = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [1, 1, 1]])
-    np.testing.assert_array_equal(factor_table(ex), [[3, 3, 3], [0, 3, 3], [1, 1, 3], [0, 1, 2]])
+def _run_plan(runs, E, z):
+    feat = np.empty(E)
+    feat[0] = 1.0
+    for dst, src, var, ln in runs:
+        feat[dst:dst + ln] = z[var] * feat[src:src + ln]
+    return feat
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_monomial_runs_give_every_monomial(sparse):
+    rng = np.random.default_rng(0)
+    ex = np.array(PolynomialBasis(6, 4, "monomial").exponents)
+    if sparse:                                   # a compressed model's arbitrary subset
+        ex = ex[rng.random(len(ex)) < 0.2]
+    runs, pos, E = monomial_runs(ex)
+    z = rng.uniform(-1, 1, 6)
+    want = np.prod(z[None, :] ** ex, axis=1)
+    np.testing.assert_allclose(_run_plan(runs, E, z)[pos], want, rtol=1e-14, atol=1e-15)
+    if not sparse:                               # complete: one run per (degree, first variable)
+        assert E == len(ex) + (0 if (ex.sum(axis=1) == 0).any() else 1)
+        assert len(runs) == 6 + 6 * 3
+
+
+@needs_jit
+def test_dense_complete_model_compiled_equals_numpy():
+    """A 16 x 1330 complete cubic (a dense twin's shape) through the run plan and the blocked
+    reassociating matvec agrees with the plain products to rounding."""
+    rng = np.random.default_rng(1)
+    d, n, m = 18, 16, 4
+    ex = np.array(PolynomialBasis(d, 3, "monomial").exponents)
+    C = rng.standard_normal((n, len(ex)))
+    center, inv_hw = rng.uniform(-1, 1, d), rng.uniform(0.5, 2, d)
+    idx = np.arange(d)
+    rate = build_rate_1step(idx, center, inv_hw, ex, C, n, m)
+    for _ in range(50):
+        x, u = rng.uniform(-1, 1, n), rng.uniform(-1, 1, m)
+        z = (np.concatenate([x, u])[idx] - center) * inv_hw
+        want = C @ np.prod(z[None, :] ** ex, axis=1)
+        assert np.max(np.abs(rate(x, u) - want)) <= 1e-13 * np.max(np.abs(want))
 
 
 @pytest.mark.skipif(not jit_available(), reason="numba not installed (the 'fast' extra)")
@@ -50,3 +91,34 @@ def test_fused_rk4_step_is_bit_identical_to_the_generic_step():
     for w in m.box.from_unit01(rng.random((200, m.box.dim))):
         for dt in (1e-3, 2e-3, 1e-2):
             assert np.array_equal(m.rate.rk4_step(w[:n], w[n:], dt), rk4_step(m.rate, w[:n], w[n:], dt))
+
+
+@needs_jit
+@pytest.mark.parametrize("actuator", [FinActuator(),
+                                      FinActuator(position_limit_rad=0.15, rate_limit_rad_s=0.6,
+                                                  time_constant_s=0.02)])
+def test_compiled_whole_run_equals_stepping(actuator):
+    """simulate_rk4 on a compiled model (one call, rom/fast.py rk4_run) equals the Python loop
+    of FixedStepSim steps with the generic RK4, bit for bit: states, fins, fin rates."""
+    m = load_model(default_model_path())
+    x0, u0 = (np.asarray(a, dtype=float) for a in m.trim)
+    t = np.arange(600) * 1e-3
+    cmds = u0 + np.where((t > 0.1) & (t < 0.4), 0.2, 0.0)[:, None] * np.array([1, 1, -1, 1])
+    plain = lambda x, u: m.rate(x, u)  # noqa: E731 - hides rk4_step / rk4_run
+    a = simulate_rk4(m.rate, x0, cmds, 1e-3, n_steps=600, fins0=u0, actuator=actuator)
+    b = simulate_rk4(plain, x0, cmds, 1e-3, n_steps=600, fins0=u0, actuator=actuator)
+    assert a.status == b.status == StepStatus.OK
+    for f in ("x", "fins", "fin_rate", "t", "cmd"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+@needs_jit
+def test_compiled_whole_run_stops_where_stepping_diverges():
+    m = load_model(default_model_path())
+    x0, u0 = (np.asarray(a, dtype=float) for a in m.trim)
+    plain = lambda x, u: m.rate(x, u)  # noqa: E731
+    a = simulate_rk4(m.rate, x0, None, 2.0, n_steps=400, fins0=u0)
+    b = simulate_rk4(plain, x0, None, 2.0, n_steps=400, fins0=u0)
+    assert a.status == b.status == StepStatus.DIVERGED
+    assert a.info["steps"] == b.info["steps"] < 400
+    assert np.array_equal(a.x, b.x)

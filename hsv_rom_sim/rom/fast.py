@@ -3,19 +3,29 @@
 The numpy fast path of :meth:`RomModel.rate` is about eight numpy calls, each ~0.5 us of
 dispatch on a 16 x 117 model, so it cannot go below ~4 us; a real-time step at 1 kHz calls it
 four times. This module compiles the same arithmetic into one function: z_i = (w_k(i) - c_i) / h_i
-(eq. 12's d~ inputs mapped to [-1, 1]), monomial features as products of factor indices, then
-x_dot = C feat. It evaluates the model's exact monomial form, the same polynomial as the numpy
-path (they agree to rounding). Without numba, or with ``HSV_ROM_SIM_NO_JIT=1``, nothing here is
-used and the numpy path serves.
+(eq. 12's d~ inputs mapped to [-1, 1]), the monomial features, then x_dot = C feat. It evaluates
+the model's exact monomial form, the same polynomial as the numpy path (they agree to rounding).
+Without numba, or with ``HSV_ROM_SIM_NO_JIT=1``, nothing here is used and the numpy path serves.
+
+Features are built as *runs* (:func:`monomial_runs`): every monomial is its first (lowest-index)
+variable times the monomial of its remaining factors, and in graded lexicographic order the
+monomials of degree k that start with variable i are z_i times a contiguous block of degree
+k - 1 monomials, so ``feat[dst:dst+len] = z[var] * feat[src:src+len]`` fills them in one vector
+loop (a complete cubic in 18 variables is 54 runs for 1,330 terms). The
+matrix-vector product x_dot = C feat is blocked eight rows at a time and compiled with
+reassociation allowed (``fastmath={'reassoc', 'contract'}``, never 'nnan'/'ninf', so NaN and Inf
+still propagate): the sums are vectorised and agree with the numpy path to rounding (1e-13
+relative), and are the same on every call of the same build.
 """
 from __future__ import annotations
 
+import math
 import os
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["jit_available", "build_rate_1step", "factor_table"]
+__all__ = ["jit_available", "build_rate_1step", "monomial_runs"]
 
 _KERNEL = None
 
@@ -31,17 +41,36 @@ def jit_available() -> bool:
     return True
 
 
-def factor_table(exponents: np.ndarray) -> np.ndarray:
-    """Factor indices (T, p) of monomials with exponents (T, d): variable j repeated e_j times,
-    padded with d (which indexes a constant 1); degree p = the largest total degree."""
+def monomial_runs(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Evaluation plan of the monomials with exponents (T, d).
+
+    Returns ``runs`` (R, 4) int64 rows (dst, src, var, length): ``feat[dst + l] = z[var] *
+    feat[src + l]`` for l < length, in order; ``pos`` (T,) the feature index of each monomial;
+    and E, the number of features (index 0 is the constant 1, then every monomial of the suffix
+    closure of the set in graded lexicographic order - the sub-monomials a sparse set needs are
+    evaluated too).
+    """
     ex = np.asarray(exponents, dtype=np.int64)
-    T, d = ex.shape
-    p = max(int(ex.sum(axis=1).max()), 1)
-    out = np.full((T, p), d, dtype=np.int64)
-    for t in range(T):
-        f = np.repeat(np.arange(d), ex[t])
-        out[t, :f.size] = f
-    return out
+    if ex.ndim != 2 or np.any(ex < 0):
+        raise ValueError(f"exponents: expected a non-negative (T, d) integer array, got {ex.shape}")
+    d = ex.shape[1]
+    factors = [tuple(np.repeat(np.arange(d), e).tolist()) for e in ex]
+    closure = {()}
+    for f in factors:
+        for k in range(len(f)):
+            closure.add(f[k:])
+    order = sorted(closure, key=lambda f: (len(f), f))           # sub-monomials first
+    index = {f: i for i, f in enumerate(order)}
+    runs: list[list[int]] = []
+    for f in order[1:]:
+        i, src, var = index[f], index[f[1:]], f[0]
+        r = runs[-1] if runs else None
+        if r is not None and r[2] == var and r[0] + r[3] == i and r[1] + r[3] == src:
+            r[3] += 1
+        else:
+            runs.append([i, src, var, 1])
+    pos = np.array([index[f] for f in factors], dtype=np.int64)
+    return np.array(runs, dtype=np.int64).reshape(-1, 4), pos, len(order)
 
 
 def _kernel():
@@ -50,39 +79,93 @@ def _kernel():
     if _KERNEL is None:
         from numba import njit
 
-        @njit(cache=True)
-        def eval_into(x, u, ci, cf, work, out):  # pragma: no cover - jitted
-            # ci = [q, d, T, p, idx (d), factors (T p)]; cf = [center (d), inv_hw (d), C (q T)];
-            # work = [z (d + 1), feat (T)]: few arguments, since each costs dispatch time
-            q, d, T, p = ci[0], ci[1], ci[2], ci[3]
-            n = x.shape[0]
-            for i in range(d):
-                k = ci[4 + i]
-                v = x[k] if k < n else u[k - n]
-                work[i] = (v - cf[i]) * cf[d + i]
-            work[d] = 1.0
-            fo = 4 + d
-            zo = d + 1
-            for t in range(T):
-                f = work[ci[fo + t * p]]
-                for j in range(1, p):
-                    f *= work[ci[fo + t * p + j]]
-                work[zo + t] = f
-            co = 2 * d
-            for i in range(q):
-                s = 0.0
-                for t in range(T):
-                    s += cf[co + i * T + t] * work[zo + t]
-                out[i] = s
+        @njit(cache=True, fastmath={"reassoc", "contract"})
+        def matvec(C, feat, out):  # pragma: no cover - jitted
+            # out = C feat, C (q, E) row-major; eight, then four, then single rows per pass
+            q, E = C.shape
+            i = 0
+            while i + 8 <= q:
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                s4 = 0.0
+                s5 = 0.0
+                s6 = 0.0
+                s7 = 0.0
+                for e in range(E):
+                    f = feat[e]
+                    s0 += C[i, e] * f
+                    s1 += C[i + 1, e] * f
+                    s2 += C[i + 2, e] * f
+                    s3 += C[i + 3, e] * f
+                    s4 += C[i + 4, e] * f
+                    s5 += C[i + 5, e] * f
+                    s6 += C[i + 6, e] * f
+                    s7 += C[i + 7, e] * f
+                out[i] = s0
+                out[i + 1] = s1
+                out[i + 2] = s2
+                out[i + 3] = s3
+                out[i + 4] = s4
+                out[i + 5] = s5
+                out[i + 6] = s6
+                out[i + 7] = s7
+                i += 8
+            while i + 4 <= q:
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                for e in range(E):
+                    f = feat[e]
+                    s0 += C[i, e] * f
+                    s1 += C[i + 1, e] * f
+                    s2 += C[i + 2, e] * f
+                    s3 += C[i + 3, e] * f
+                out[i] = s0
+                out[i + 1] = s1
+                out[i + 2] = s2
+                out[i + 3] = s3
+                i += 4
+            while i < q:
+                s0 = 0.0
+                for e in range(E):
+                    s0 += C[i, e] * feat[e]
+                out[i] = s0
+                i += 1
 
         @njit(cache=True)
-        def rate_1step(x, u, ci, cf, work):  # pragma: no cover - jitted
-            out = np.empty(ci[0])
-            eval_into(x, u, ci, cf, work, out)
+        def eval_into(x, u, ci, cf, C, z, feat, out):  # pragma: no cover - jitted
+            # ci = [d, R, idx (d), runs (R x 4)]; cf = [center (d), inv_hw (d)]; C (q, E);
+            # z (d), feat (E): work arrays
+            d, R = ci[0], ci[1]
+            n = x.shape[0]
+            for i in range(d):
+                k = ci[2 + i]
+                v = x[k] if k < n else u[k - n]
+                z[i] = (v - cf[i]) * cf[d + i]
+            feat[0] = 1.0
+            ro = 2 + d
+            for r in range(R):
+                dst = ci[ro + 4 * r]
+                src = ci[ro + 4 * r + 1]
+                zv = z[ci[ro + 4 * r + 2]]
+                ln = ci[ro + 4 * r + 3]
+                a = feat[src:src + ln]                 # views: the loop vectorises (a runtime
+                b = feat[dst:dst + ln]                 # overlap check instead of none at all)
+                for j in range(ln):
+                    b[j] = zv * a[j]
+            matvec(C, feat, out)
+
+        @njit(cache=True)
+        def rate_1step(x, u, ci, cf, C, z, feat):  # pragma: no cover - jitted
+            out = np.empty(C.shape[0])
+            eval_into(x, u, ci, cf, C, z, feat, out)
             return out
 
         @njit(cache=True)
-        def rk4_1step(x, u, dt, ci, cf, work):  # pragma: no cover - jitted
+        def rk4_1step(x, u, dt, ci, cf, C, z, feat):  # pragma: no cover - jitted
             # the classical RK4 step of sim.integrators.rk4_step, operation for operation
             n = x.shape[0]
             k1 = np.empty(n)
@@ -91,22 +174,63 @@ def _kernel():
             k4 = np.empty(n)
             xs = np.empty(n)
             h2 = 0.5 * dt
-            eval_into(x, u, ci, cf, work, k1)
+            eval_into(x, u, ci, cf, C, z, feat, k1)
             for i in range(n):
                 xs[i] = x[i] + h2 * k1[i]
-            eval_into(xs, u, ci, cf, work, k2)
+            eval_into(xs, u, ci, cf, C, z, feat, k2)
             for i in range(n):
                 xs[i] = x[i] + h2 * k2[i]
-            eval_into(xs, u, ci, cf, work, k3)
+            eval_into(xs, u, ci, cf, C, z, feat, k3)
             for i in range(n):
                 xs[i] = x[i] + dt * k3[i]
-            eval_into(xs, u, ci, cf, work, k4)
+            eval_into(xs, u, ci, cf, C, z, feat, k4)
             c = dt / 6.0
             for i in range(n):
                 xs[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
             return xs
 
-        _KERNEL = (rate_1step, rk4_1step)
+        @njit(cache=True)
+        def rk4_run(x0, fins0, cmds, dt, L, lag, r, ci, cf, C, z, feat, X, F, FR):  # pragma: no cover
+            # a whole fixed-step run: per step the actuator of sim.actuator.FinActuator.step
+            # (clip to L, lag factor, rate clip r; inf switches a limit off, lag < 0 no lag), then
+            # rk4_1step with the fins held; stops before a step whose state is not finite.
+            # Returns the number of steps taken; X, F, FR rows 1..steps are written.
+            K, m = cmds.shape
+            n = x0.shape[0]
+            x = x0.copy()
+            fins = fins0.copy()
+            new = np.empty(m)
+            for k in range(K):
+                for i in range(m):
+                    t = cmds[k, i]
+                    if t < -L:
+                        t = -L
+                    elif t > L:
+                        t = L
+                    delta = t - fins[i]
+                    if lag >= 0.0:
+                        delta *= lag
+                    if delta < -r:
+                        delta = -r
+                    elif delta > r:
+                        delta = r
+                    new[i] = fins[i] + delta
+                xn = rk4_1step(x, new, dt, ci, cf, C, z, feat)
+                s = 0.0
+                for i in range(n):
+                    s += xn[i]
+                if not np.isfinite(s):
+                    return k
+                for i in range(n):
+                    X[k + 1, i] = xn[i]
+                for i in range(m):
+                    F[k + 1, i] = new[i]
+                    FR[k + 1, i] = (new[i] - fins[i]) / dt
+                    fins[i] = new[i]
+                x = xn
+            return K
+
+        _KERNEL = (rate_1step, rk4_1step, rk4_run)
     return _KERNEL
 
 
@@ -118,27 +242,47 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
     exponents (T, d) and coef (n, T) are the model's exact monomial form; poly_index (d,) picks
     each polynomial input from [x; u]. Compiled on first use (cached on disk by numba).
     """
-    kern, rk4 = _kernel()
+    kern, rk4, run = _kernel()
     idx = np.asarray(poly_index, dtype=np.int64)
-    factors = factor_table(exponents)
+    ex = np.asarray(exponents, dtype=np.int64)
     C = np.asarray(coef, dtype=float)
-    T, p = factors.shape
+    T = ex.shape[0]
     if C.shape != (n_states, T):
         raise ValueError(f"coef: expected ({n_states}, {T}), got {C.shape}")
     d = idx.size
-    ci = np.concatenate([[n_states, d, T, p], idx, factors.ravel()]).astype(np.int64)
-    cf = np.concatenate([np.asarray(center, float), np.asarray(inv_hw, float), C.ravel()])
-    work = np.empty(d + 1 + T)
+    if ex.shape[1] != d:
+        raise ValueError(f"exponents: expected {d} columns (one per polynomial input), got {ex.shape[1]}")
+    runs, pos, E = monomial_runs(ex)
+    Ce = np.zeros((n_states, E))                           # columns in feature order; prefixes 0
+    np.add.at(Ce, (slice(None), pos), C)                   # (a repeated monomial sums its columns)
+    ci = np.concatenate([[d, runs.shape[0]], idx, runs.ravel()]).astype(np.int64)
+    cf = np.concatenate([np.asarray(center, float), np.asarray(inv_hw, float)])
+    z = np.empty(d)
+    feat = np.empty(E)
 
     def rate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """State rates (n,) at one state x (n,) and input u (m,): compiled single-point path."""
-        return kern(x, u, ci, cf, work)
+        return kern(x, u, ci, cf, Ce, z, feat)
 
     def rk4_step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """One classical RK4 step with u held, fused: equals sim.integrators.rk4_step(rate, ...)."""
-        return rk4(x, u, dt, ci, cf, work)
+        return rk4(x, u, dt, ci, cf, Ce, z, feat)
+
+    def rk4_run(x0: np.ndarray, fins0: np.ndarray, cmds: np.ndarray, dt: float, actuator,
+                X: np.ndarray, F: np.ndarray, FR: np.ndarray) -> int:
+        """A whole fixed-step run in one call (see sim.integrators.simulate_rk4): rows 1..k of
+        X (K+1, n), F, FR (K+1, m) written; returns k, the steps taken (< K: not finite)."""
+        tau = actuator.time_constant_s
+        lag = -math.expm1(-dt / tau) if tau > 0.0 else -1.0
+        return run(np.asarray(x0, dtype=float), np.asarray(fins0, dtype=float),
+                   np.ascontiguousarray(cmds, dtype=float), float(dt), actuator.position_limit_rad,
+                   lag, actuator.rate_limit_rad_s * dt, ci, cf, Ce, z, feat, X, F, FR)
 
     rate.rk4_step = rk4_step                               # found by FixedStepSim
+    rate.rk4_run = rk4_run                                 # found by simulate_rk4
     rate(np.zeros(n_states), np.zeros(n_inputs))          # compile (or load from the cache) now
     rk4_step(np.zeros(n_states), np.zeros(n_inputs), 1e-3)
+    from ..sim.actuator import IDEAL_ACTUATOR
+    rk4_run(np.zeros(n_states), np.zeros(n_inputs), np.zeros((1, n_inputs)), 1e-3, IDEAL_ACTUATOR,
+            np.empty((2, n_states)), np.empty((2, n_inputs)), np.empty((2, n_inputs)))
     return rate

@@ -200,6 +200,15 @@ def simulate_rk4(dyn: Any, x0: np.ndarray, schedule: Any, dt: float, t_final: fl
     F = np.empty((K + 1, fins0.size))
     FR = np.zeros((K + 1, fins0.size))
     X[0], F[0] = sim.x, sim.fins
+    run = getattr(sim.rate, "rk4_run", None)
+    if run is not None and envelope is None:
+        # a compiled model runs the whole loop in one call: the same actuator and RK4 arithmetic
+        # as FixedStepSim.step, step for step (rom/fast.py)
+        k = int(run(sim.x, sim.fins, cmds, sim.dt, actuator, X, F, FR))
+        n = k + 1
+        return Trajectory(t=np.arange(n) * dt, x=X[:n], fins=F[:n], cmd=cmds[:n - 1],
+                          fin_rate=FR[:n], status=StepStatus.OK if k == K else StepStatus.DIVERGED,
+                          info={"dt": dt, "steps": k})
     status = StepStatus.OK
     k = 0
     for k in range(K):
