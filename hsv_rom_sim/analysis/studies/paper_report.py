@@ -492,8 +492,11 @@ def _maneuver_md(res: dict[str, Any], man: dict[str, Any], figs: dict[str, str],
          f"ROM {c['rom_rate_us']:.1f} us, compressed ROM {c['rom_compressed_rate_us']:.1f} us "
          f"(ratio {c['rate_speedup']:.1f}x); one RK4 step (4 calls + integrator bookkeeping) takes "
          f"{c['reference_step_us']:.0f} / {c['rom_step_us']:.0f} / {c['rom_compressed_step_us']:.0f} us. "
-         "The speedup of a run is bounded by the ratio of the per-step costs, and the per-step cost of "
-         "a small ROM is dominated by the fixed-step integrator's Python overhead.\n"]
+         "A compiled model (`rom/fast.py`, the `fast` extra) runs the whole fixed-step loop - actuator "
+         "and RK4, the same arithmetic as stepping, bit for bit - in one call, so its step costs four "
+         "evaluations without the per-call Python dispatch that the single-point `rate` figures "
+         "include; the reference plant's step is four plant calls plus the same integrator loop in "
+         "Python (a few us of 1.2 ms). Without numba both fall back to numpy and the Python loop.\n"]
     if rk45:
         s.append(f"RK45 evaluations: reference {rk45['nfev']['reference']}, ROM {rk45['nfev']['rom']}; "
                  f"RK4 vs RK45 reference trajectories differ by eq. 16 max "
