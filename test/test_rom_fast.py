@@ -122,3 +122,34 @@ def test_compiled_whole_run_stops_where_stepping_diverges():
     assert a.status == b.status == StepStatus.DIVERGED
     assert a.info["steps"] == b.info["steps"] < 400
     assert np.array_equal(a.x, b.x)
+
+
+@needs_jit
+@pytest.mark.parametrize("policy", ["warn", "hold", "stop"])
+def test_compiled_sim_step_equals_the_generic_step(policy):
+    """FixedStepSim through the model's compiled step (rom/fast.py sim_step) and through the
+    generic path agree bit for bit, through an envelope exit, an actuator swap and a NaN."""
+    from hsv_rom_sim.sim.envelope import Envelope
+    from hsv_rom_sim.sim.integrators import FixedStepSim
+    m = load_model(default_model_path())
+    x0, u0 = (np.asarray(a, dtype=float) for a in m.trim)
+    plain = lambda x, u: m.rate(x, u)  # noqa: E731
+    act = FinActuator(position_limit_rad=0.3, rate_limit_rad_s=2.0, time_constant_s=0.01)
+    sims = [FixedStepSim(r, 1e-3, x0, u0, act, Envelope(m.box, m.state_names, m.input_names, policy))
+            for r in (m.rate, plain)]
+    assert sims[0]._step is not None and sims[1]._step is None
+    rng = np.random.default_rng(5)
+    for k in range(400):
+        cmd = u0 + (0.4 if 100 <= k < 250 else 0.0) + 0.01 * rng.standard_normal(u0.size)
+        if k == 200:
+            for s in sims:
+                s.actuator = FinActuator(position_limit_rad=0.5)
+        if k == 300:
+            cmd = cmd.copy()
+            cmd[1] = np.nan
+        st = [s.step(cmd) for s in sims]
+        assert st[0] == st[1], k
+        a, b = sims
+        for f in ("x", "fins", "fin_rate", "env_status"):
+            assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), (k, f)
+        assert (a.k, a.t, a.n_outside, a.status) == (b.k, b.t, b.n_outside, b.status)

@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["jit_available", "build_rate_1step", "monomial_runs"]
+__all__ = ["jit_available", "build_rate_1step", "monomial_runs", "actuator_params", "step_params"]
 
 _KERNEL = None
 
@@ -190,36 +190,45 @@ def _kernel():
             return xs
 
         @njit(cache=True)
+        def actuate(fins, cmd, L, lag, r, new):  # pragma: no cover - jitted
+            # sim.actuator.FinActuator.step, operation for operation: clip to L, lag factor
+            # (lag < 0: none), rate clip r = R dt; inf switches a limit off; NaN passes through
+            for i in range(fins.shape[0]):
+                t = cmd[i]
+                if t < -L:
+                    t = -L
+                elif t > L:
+                    t = L
+                delta = t - fins[i]
+                if lag >= 0.0:
+                    delta *= lag
+                if delta < -r:
+                    delta = -r
+                elif delta > r:
+                    delta = r
+                new[i] = fins[i] + delta
+
+        @njit(cache=True)
+        def finite_sum(x):  # pragma: no cover - jitted
+            s = 0.0
+            for i in range(x.shape[0]):
+                s += x[i]
+            return np.isfinite(s)
+
+        @njit(cache=True)
         def rk4_run(x0, fins0, cmds, dt, L, lag, r, ci, cf, C, z, feat, X, F, FR):  # pragma: no cover
-            # a whole fixed-step run: per step the actuator of sim.actuator.FinActuator.step
-            # (clip to L, lag factor, rate clip r; inf switches a limit off, lag < 0 no lag), then
-            # rk4_1step with the fins held; stops before a step whose state is not finite.
-            # Returns the number of steps taken; X, F, FR rows 1..steps are written.
+            # a whole fixed-step run: per step the actuator, then rk4_1step with the fins held;
+            # stops before a step whose state is not finite. Returns the number of steps taken;
+            # X, F, FR rows 1..steps are written.
             K, m = cmds.shape
             n = x0.shape[0]
             x = x0.copy()
             fins = fins0.copy()
             new = np.empty(m)
             for k in range(K):
-                for i in range(m):
-                    t = cmds[k, i]
-                    if t < -L:
-                        t = -L
-                    elif t > L:
-                        t = L
-                    delta = t - fins[i]
-                    if lag >= 0.0:
-                        delta *= lag
-                    if delta < -r:
-                        delta = -r
-                    elif delta > r:
-                        delta = r
-                    new[i] = fins[i] + delta
+                actuate(fins, cmds[k], L, lag, r, new)
                 xn = rk4_1step(x, new, dt, ci, cf, C, z, feat)
-                s = 0.0
-                for i in range(n):
-                    s += xn[i]
-                if not np.isfinite(s):
+                if not finite_sum(xn):
                     return k
                 for i in range(n):
                     X[k + 1, i] = xn[i]
@@ -230,8 +239,78 @@ def _kernel():
                 x = xn
             return K
 
-        _KERNEL = (rate_1step, rk4_1step, rk4_run)
+        @njit(cache=True)
+        def sim_step(x, fins, cmd, prm, eidx, ci, cf, C, work):  # pragma: no cover - jitted
+            # one FixedStepSim step: actuator, RK4, finiteness, envelope. prm = [dt, L, lag, r,
+            # lo_all (n+m), hi_all (n+m), lo (d), hi (d)] (see step_params); eidx (d,) indexes
+            # the envelope variables in [x; fins]. Returns (x', fins', fin_rate, code, status
+            # int8 (d,), outside count): code 0 inside, 1 outside, 2 x' not finite.
+            n = x.shape[0]
+            m = fins.shape[0]
+            d = eidx.shape[0]
+            dt = prm[0]
+            new = np.empty(m)
+            actuate(fins, cmd, prm[1], prm[2], prm[3], new)
+            nd = ci[0]
+            xn = rk4_1step(x, new, dt, ci, cf, C, work[:nd], work[nd:])
+            fr = np.empty(m)
+            for i in range(m):
+                fr[i] = (new[i] - fins[i]) / dt
+            st = np.zeros(d, dtype=np.int8)
+            if not finite_sum(xn):
+                return xn, new, fr, 2, st, 0
+            w = n + m
+            lo, hi = 4, 4 + w
+            code = 0
+            for i in range(n):
+                if not (xn[i] >= prm[lo + i] and xn[i] <= prm[hi + i]):
+                    code = 1
+            for i in range(m):
+                if not (new[i] >= prm[lo + n + i] and new[i] <= prm[hi + n + i]):
+                    code = 1
+            nout = 0
+            if code == 1:                # Envelope.status: -1 below lo, +1 above hi or NaN
+                elo, ehi = 4 + 2 * w, 4 + 2 * w + d
+                for k in range(d):
+                    j = eidx[k]
+                    v = xn[j] if j < n else new[j - n]
+                    s = 0
+                    if not (v <= prm[ehi + k]):
+                        s += 1
+                    if v < prm[elo + k]:
+                        s -= 1
+                    st[k] = s
+                    if s != 0:
+                        nout += 1
+            return xn, new, fr, code, st, nout
+
+        _KERNEL = (rate_1step, rk4_1step, rk4_run, sim_step)
     return _KERNEL
+
+
+def actuator_params(actuator, dt: float) -> tuple[float, float, float]:
+    """(L, lag, r) of a :class:`~hsv_rom_sim.sim.actuator.FinActuator` for a step of ``dt``:
+    position limit [rad], lag factor 1 - exp(-dt / tau) (-1: no lag), rate limit R dt [rad]."""
+    tau = actuator.time_constant_s
+    lag = -math.expm1(-dt / tau) if tau > 0.0 else -1.0
+    return float(actuator.position_limit_rad), lag, float(actuator.rate_limit_rad_s) * dt
+
+
+def step_params(actuator, envelope, dt: float, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(prm, eidx) of the compiled step for an actuator, an envelope (or None) and ``dt``:
+    prm = [dt, L, lag, r, lo_all (n+m), hi_all (n+m), lo (d), hi (d)] with the bounds of
+    :class:`~hsv_rom_sim.sim.envelope.Envelope` (+-inf: unchecked), eidx its variables' indexes
+    in [x; fins]."""
+    L, lag, r = actuator_params(actuator, dt)
+    if envelope is None:
+        lo_all, hi_all = np.full(n + m, -np.inf), np.full(n + m, np.inf)
+        elo = ehi = np.zeros(0)
+        eidx = np.zeros(0, dtype=np.int64)
+    else:
+        lo_all, hi_all, elo, ehi = envelope._lo_all, envelope._hi_all, envelope.lo, envelope.hi
+        eidx = np.asarray(envelope.point_index, dtype=np.int64)
+    prm = np.concatenate([[float(dt), L, lag, r], lo_all, hi_all, elo, ehi]).astype(float)
+    return prm, eidx
 
 
 def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndarray,
@@ -242,7 +321,7 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
     exponents (T, d) and coef (n, T) are the model's exact monomial form; poly_index (d,) picks
     each polynomial input from [x; u]. Compiled on first use (cached on disk by numba).
     """
-    kern, rk4, run = _kernel()
+    kern, rk4, run, step = _kernel()
     idx = np.asarray(poly_index, dtype=np.int64)
     ex = np.asarray(exponents, dtype=np.int64)
     C = np.asarray(coef, dtype=float)
@@ -272,17 +351,28 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
                 X: np.ndarray, F: np.ndarray, FR: np.ndarray) -> int:
         """A whole fixed-step run in one call (see sim.integrators.simulate_rk4): rows 1..k of
         X (K+1, n), F, FR (K+1, m) written; returns k, the steps taken (< K: not finite)."""
-        tau = actuator.time_constant_s
-        lag = -math.expm1(-dt / tau) if tau > 0.0 else -1.0
+        L, lag, r = actuator_params(actuator, dt)
         return run(np.asarray(x0, dtype=float), np.asarray(fins0, dtype=float),
-                   np.ascontiguousarray(cmds, dtype=float), float(dt), actuator.position_limit_rad,
-                   lag, actuator.rate_limit_rad_s * dt, ci, cf, Ce, z, feat, X, F, FR)
+                   np.ascontiguousarray(cmds, dtype=float), float(dt), L, lag, r,
+                   ci, cf, Ce, z, feat, X, F, FR)
+
+    work = np.empty(d + E)
+
+    def sim_step(x: np.ndarray, fins: np.ndarray, cmd: np.ndarray, prm: np.ndarray,
+                 eidx: np.ndarray):
+        """One FixedStepSim step in one call: (x', fins', fin_rate, code, envelope status int8
+        (d,), outside count), code 0 inside, 1 outside, 2 x' not finite; ``prm``, ``eidx`` from
+        :func:`step_params`."""
+        return step(x, fins, cmd, prm, eidx, ci, cf, Ce, work)
 
     rate.rk4_step = rk4_step                               # found by FixedStepSim
     rate.rk4_run = rk4_run                                 # found by simulate_rk4
+    rate.sim_step = sim_step                               # found by FixedStepSim
     rate(np.zeros(n_states), np.zeros(n_inputs))          # compile (or load from the cache) now
     rk4_step(np.zeros(n_states), np.zeros(n_inputs), 1e-3)
     from ..sim.actuator import IDEAL_ACTUATOR
     rk4_run(np.zeros(n_states), np.zeros(n_inputs), np.zeros((1, n_inputs)), 1e-3, IDEAL_ACTUATOR,
             np.empty((2, n_states)), np.empty((2, n_inputs)), np.empty((2, n_inputs)))
+    sim_step(np.zeros(n_states), np.zeros(n_inputs), np.zeros(n_inputs),
+             *step_params(IDEAL_ACTUATOR, None, 1e-3, n_states, n_inputs))
     return rate

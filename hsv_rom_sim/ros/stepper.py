@@ -150,7 +150,7 @@ class StepperConfig:
     timing_log: str = ""            # .npz with per-step k, step_us, lateness_us at exit
     parent_pid: int = 0
     priority: int = 0               # > 0: SCHED_FIFO at this priority (real-time runs only)
-    warm_cache: bool = True         # one throw-away model evaluation in each busy-wait
+    warm_cache: bool = True         # one throw-away step (FixedStepSim.warm) in each busy-wait
 
 
 def set_realtime_priority(priority: int) -> str | None:
@@ -522,8 +522,7 @@ def run_stepper(cfg: StepperConfig) -> int:
     status_of = {int(StepStatus.HELD): Status.HELD, int(StepStatus.STOPPED): Status.STOPPED,
                  int(StepStatus.DIVERGED): Status.DIVERGED}
     max_steps = int(cfg.max_steps)
-    rate_fn = dyn.rate
-    warm = (lambda: rate_fn(sim.x, sim.fins)) if cfg.warm_cache else None
+    warm = sim.warm if cfg.warm_cache else None
     while True:
         # --- control requests ---------------------------------------------------------------
         req = ctl[REQ_SEQ]

@@ -78,6 +78,10 @@ class Envelope:
         self._lo_all[n_s + self._ix.input_cols] = self.lo[self._ix.input_rows]
         self._hi_all[n_s + self._ix.input_cols] = self.hi[self._ix.input_rows]
         self._n_s = n_s
+        #: (d,) index of each checked variable in the [states, inputs] vector
+        self.point_index = np.empty(len(names), dtype=np.intp)
+        self.point_index[self._ix.state_rows] = self._ix.state_cols
+        self.point_index[self._ix.input_rows] = n_s + self._ix.input_cols
 
     @property
     def dim(self) -> int:

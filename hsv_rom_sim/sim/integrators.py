@@ -86,6 +86,9 @@ class FixedStepSim:
         self.rate = _rate_of(rate, batched=False)
         # a compiled model offers a fused RK4 step (rom/fast.py), identical to rk4_step(rate, ...)
         self._rk4 = getattr(self.rate, "rk4_step", None)
+        # ... and a whole step (actuator, RK4, finiteness, envelope test) in one call
+        self._step = getattr(self.rate, "sim_step", None)
+        self._act_key: tuple | None = None
         self.dt = float(dt)
         self.actuator = actuator
         self.envelope = envelope
@@ -111,16 +114,68 @@ class FixedStepSim:
 
     def step(self, cmd: np.ndarray) -> StepStatus:
         """Advance one step with fin command ``cmd`` (m,) [rad]; returns the step's status."""
+        if self._step is not None:
+            return self._step_compiled(cmd)
         dt = self.dt
         fins = self.actuator.step(self.fins, cmd, dt)
         x = self._rk4(self.x, fins, dt) if self._rk4 is not None else rk4_step(self.rate, self.x, fins, dt)
         if not math.isfinite(x.sum()):          # any NaN or Inf (or overflow) in the state
             self.status = StepStatus.DIVERGED
             return self.status
+        return self._accept(x, fins, (fins - self.fins) / dt, None)
+
+    def _step_compiled(self, cmd: np.ndarray) -> StepStatus:
+        """:meth:`step` through the model's compiled step (rom/fast.py): the same arithmetic,
+        envelope status included, in one call."""
+        act, env = self.actuator, self.envelope
+        key = self._act_key
+        if key is None or key[0] is not act or key[1] is not env:   # swapped by the stepper
+            from ..rom.fast import step_params
+            self._prm = step_params(act, env, self.dt, self.x.size, self.fins.size)
+            self._act_key = (act, env)
+        x, fins, fin_rate, code, st, nout = self._step(self.x, self.fins, np.asarray(cmd, dtype=float),
+                                                       *self._prm)
+        if code == 2:
+            self.status = StepStatus.DIVERGED
+            return self.status
+        status = StepStatus.OK
+        if code == 0 or env is None:
+            if self.n_outside:
+                self.env_status = st
+                self.n_outside = 0
+        else:
+            self.env_status = st
+            self.n_outside = nout
+            if env.policy == "hold":
+                self.status = StepStatus.HELD
+                return self.status
+            status = StepStatus.STOPPED if env.policy == "stop" else StepStatus.OUTSIDE
+        self.fin_rate = fin_rate
+        self.x = x
+        self.fins = fins
+        self.k += 1
+        self.t = self.k * self.dt
+        self.status = status
+        return status
+
+    def warm(self) -> None:
+        """Evaluate a step from the current state and discard it (brings the model's code and
+        arrays back into the caches before a timed step; the stepper calls it while waiting)."""
+        if self._step is not None:
+            if self._act_key is not None:
+                self._step(self.x, self.fins, self.fins, *self._prm)
+        elif self._rk4 is not None:
+            self._rk4(self.x, self.fins, self.dt)
+        else:
+            self.rate(self.x, self.fins)
+
+    def _accept(self, x: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
+                inside: bool | None) -> StepStatus:
+        """Envelope policy, then take the step (``inside``: known already, or None)."""
         status = StepStatus.OK
         env = self.envelope
         if env is not None:
-            if env.inside_point(x, fins):
+            if inside if inside is not None else env.inside_point(x, fins):
                 if self.n_outside:
                     self.env_status = np.zeros(env.dim, dtype=np.int8)
                     self.n_outside = 0
@@ -132,11 +187,11 @@ class FixedStepSim:
                     self.status = StepStatus.HELD
                     return self.status
                 status = StepStatus.STOPPED if env.policy == "stop" else StepStatus.OUTSIDE
-        self.fin_rate = (fins - self.fins) / dt
+        self.fin_rate = fin_rate
         self.x = x
         self.fins = fins
         self.k += 1
-        self.t = self.k * dt
+        self.t = self.k * self.dt
         self.status = status
         return status
 
