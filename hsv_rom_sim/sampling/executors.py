@@ -27,6 +27,8 @@ class SerialExecutor:
     """In-process, one chunk after another."""
 
     workers = 1
+    #: tasks run on this machine, so they may write sample-store chunks themselves
+    local_filesystem = True
 
     def run(self, fn, context, tasks):
         for key, args in tasks:
@@ -58,6 +60,9 @@ class LocalExecutor:
             raise ValueError(f"executor.start_method: must be one of {mp.get_all_start_methods()}, "
                              f"got {start_method!r}")
         self.start_method = start_method
+        #: workers share this machine's filesystem: they write their sample-store chunks
+        #: themselves, so serialising, hashing and fsync run in parallel, not in this process
+        self.local_filesystem = True
         self._pool: ProcessPoolExecutor | None = None
         self._context_id: int | None = None
 

@@ -18,7 +18,7 @@ from ..plants.base import Plant, PlantShapeError, SampleBox
 from .complex_step import DEFAULT_STEP, jacobians
 from .executors import Executor, SerialExecutor, make_executor
 from .lhs import latin_hypercube
-from .store import SampleStore
+from .store import SampleStore, write_chunk
 
 __all__ = ["SampleSet", "FailedPoint", "sample", "evaluate_points", "evaluate_chunk"]
 
@@ -137,8 +137,11 @@ def evaluate_chunk(plant: Plant, kind: str, X: np.ndarray, U: np.ndarray,
     return out
 
 
-def _chunk_task(plant: Plant, kind: str, X, U, method, h):
-    return evaluate_chunk(plant, kind, X, U, method, h)
+def _chunk_task(plant: Plant, kind: str, X, U, method, h, store_dir=None, index=None):
+    arrays = evaluate_chunk(plant, kind, X, U, method, h)
+    if store_dir is not None:                      # a worker on this machine writes its chunk
+        write_chunk(store_dir, index, arrays)
+    return arrays
 
 
 # --- runs -------------------------------------------------------------------------------------
@@ -169,10 +172,13 @@ def evaluate_points(plant: Plant, X: np.ndarray, U: np.ndarray, kind: Kind = "ra
         progress(done, N, f"{len(results)}/{n_chunks} chunks from store")
     if todo:
         ex = make_executor(executor) if len(todo) > 1 else SerialExecutor()
+        # workers on this machine write their own chunks; remote ones (Dask) send them here
+        in_task = store is not None and getattr(ex, "local_filesystem", False)
+        where = str(store.dir) if in_task else None
         tasks = ((i, (kind, X[i * chunk_size:(i + 1) * chunk_size], U[i * chunk_size:(i + 1) * chunk_size],
-                      method, h)) for i in todo)
+                      method, h, where, i)) for i in todo)
         for i, arrays in ex.run(_chunk_task, plant, tasks):
-            if store is not None:
+            if store is not None and not in_task:
                 store.save(i, arrays)
             results[i] = arrays
             done += arrays["X"].shape[0]

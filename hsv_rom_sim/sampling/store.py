@@ -48,6 +48,18 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     atomic_write(path, data)
 
 
+def write_chunk(directory: str | os.PathLike, index: int, arrays: Mapping[str, np.ndarray]) -> None:
+    """Write chunk ``index`` of the store at ``directory`` (already created by
+    :class:`SampleStore`): the .npz atomically, then its sha256. Safe to call from a worker
+    process on the same filesystem (chunks are distinct files; each appears whole or not at all)."""
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    data = buf.getvalue()
+    d = Path(directory)
+    atomic_write_bytes(d / f"chunk_{index:06d}.npz", data)
+    atomic_write_bytes(d / f"chunk_{index:06d}.sha256", (hashlib.sha256(data).hexdigest() + "\n").encode())
+
+
 class SampleStore:
     """A directory of sample chunks for one specification ``spec`` (JSON-able mapping)."""
 
@@ -78,7 +90,7 @@ class SampleStore:
         return cls(Path(root) / spec_hash({"format_version": FORMAT_VERSION, **dict(spec)}), spec)
 
     def _paths(self, index: int) -> tuple[Path, Path]:
-        return self.dir / f"chunk_{index:06d}.npz", self.dir / f"chunk_{index:06d}.sha256"
+        return self.dir / f"chunk_{index:06d}.npz", self.dir / f"chunk_{index:06d}.sha256"  # as write_chunk
 
     def has(self, index: int) -> bool:
         """True if chunk ``index`` is complete and passes its checksum."""
@@ -105,12 +117,7 @@ class SampleStore:
 
     def save(self, index: int, arrays: Mapping[str, np.ndarray]) -> None:
         """Write chunk ``index`` atomically, then its checksum."""
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        data = buf.getvalue()
-        data_path, sum_path = self._paths(index)
-        atomic_write_bytes(data_path, data)
-        atomic_write_bytes(sum_path, (hashlib.sha256(data).hexdigest() + "\n").encode())
+        write_chunk(self.dir, index, arrays)
 
     def done(self, n_chunks: int) -> list[int]:
         return [i for i in range(n_chunks) if self.has(i)]
