@@ -16,6 +16,8 @@ stepper's per-step timing log:
 Then ``rtf_max``: sim_node as fast as possible (real_time_factor 0) at the default 500 Hz.
 ``consumer_received`` counts the states the in-process subscriber got (6001 expected per minute).
 ``--priority N`` runs the stepper and the floor loop under SCHED_FIFO N (needs CAP_SYS_NICE).
+The floor loop asks for the same unprivileged low-latency settings as the stepper (1 ns timer
+slack, the node's default 100 us scheduler slice), so both are paced alike.
 
 Targets (issue #6): missed_steps 0 and |rtf - 1| <= 0.002 at both rates, step_us_p99 <= 10% of
 the period at 1 kHz, lateness_us_p90 <= 2 x floor p90 + 100 us, rtf_max >= 20. The host is

@@ -29,4 +29,5 @@ sim_node:
     max_catchup_s: 0.5                    # sim time caught up back to back after a stall; beyond it steps are missed
     spin_us: 200.0                        # busy-wait before each deadline [us] (lower lateness, more CPU)
     stepper_priority: 0                   # SCHED_FIFO priority 1-99 of the stepping process (needs CAP_SYS_NICE); 0 = normal
+    stepper_slice_us: 100.0               # scheduler time slice [us] asked by the stepping process (Linux 6.12+ EEVDF, unprivileged; 100-100000); 0 = kernel default
     timing_log: ""                        # write per-step timings (.npz) here at exit

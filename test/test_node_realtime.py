@@ -30,6 +30,7 @@ def test_sim_yaml_holds_the_defaults():
     assert cfg.step_rate_hz == 500 and cfg.publish_rate_hz == 100 and cfg.decimation == 5
     assert cfg.odom_frame_id == "odom" and cfg.base_frame_id == "base_link"
     assert validate_config({"frame_convention": "ned"}).odom_frame_id == "odom_ned"
+    assert validate_config({"stepper_slice_us": 0}).stepper_slice_us == 0.0
 
 
 @pytest.mark.parametrize("raw, field", [
@@ -41,6 +42,8 @@ def test_sim_yaml_holds_the_defaults():
     ({"record": "yes"}, "record"), ({"bag_name": "a/b"}, "bag_name"), ({"diagnostics_rate_hz": 0.0}, "diagnostics_rate_hz"),
     ({"timing_log": "x.json"}, "timing_log"), ({"step_rate": 100.0}, "unknown parameter"),
     ({"initial_state": {"q": math.inf}}, "initial_state.q"), ({"envelope_ignore": "x"}, "envelope_ignore"),
+    ({"stepper_slice_us": 50.0}, "stepper_slice_us"), ({"stepper_slice_us": -1.0}, "stepper_slice_us"),
+    ({"stepper_slice_us": True}, "stepper_slice_us"), ({"stepper_slice_us": math.nan}, "stepper_slice_us"),
 ])
 def test_each_parameter_is_validated_with_a_reason(raw, field):
     with pytest.raises(ParameterError, match=field.replace(".", r"\.")):

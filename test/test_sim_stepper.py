@@ -1,9 +1,12 @@
 """The stepping process alone (no ROS): lockstep, pacing, catch-up after a stall, missed steps."""
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
+import pytest
 
 from hsv_rom_sim.plants.chain import SpringMassChain
 from hsv_rom_sim.ros import stepper as S
@@ -170,3 +173,20 @@ def test_floor_loop():
     f = S.floor_loop(1000.0, 0.3)
     assert f["lateness_us"].size == 300 and f["missed_steps"] == 0
     assert np.median(f["lateness_us"]) < 1000
+
+
+def test_low_latency_request_sets_the_slice_and_floor_loop_restores_it():
+    before = S._low_latency_state()
+    if before is None:
+        pytest.skip("sched_getattr not available here")
+    f = S.floor_loop(1000.0, 0.05, slice_us=250.0)
+    assert f["ticks"] == 50
+    assert S._low_latency_state() == before          # the benchmark process is left as it was
+    code = ("import sys; from hsv_rom_sim.ros import stepper as S; err = S.request_low_latency(300.0); "
+            "st = S._low_latency_state(); print(err, st[0], st[1])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    err, slack, slice_ns = out.stdout.split()
+    assert slack == "1"                               # timer slack 1 ns
+    if err == "None":                                 # a kernel that honours the request
+        assert int(slice_ns) == 300_000

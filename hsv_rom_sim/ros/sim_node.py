@@ -94,6 +94,7 @@ DEFAULTS: dict[str, Any] = {
     "max_catchup_s": 0.5,             # catch up at most this much sim time after a stall
     "spin_us": 200.0,                 # busy-wait this long before each deadline
     "stepper_priority": 0,            # > 0: SCHED_FIFO priority of the stepping process
+    "stepper_slice_us": 100.0,        # scheduler time slice asked for the stepping process
     "timing_log": "",                 # .npz of per-step timings written at exit (benchmarks)
 }
 
@@ -123,6 +124,8 @@ DESCRIPTIONS = {
     "max_catchup_s": "sim time caught up back to back after a stall; beyond it steps are missed",
     "spin_us": "busy-wait before each deadline [us] (lower lateness, more CPU)",
     "stepper_priority": "SCHED_FIFO priority 1-99 of the stepping process (needs CAP_SYS_NICE); 0 = normal",
+    "stepper_slice_us": "time slice [us] the stepping process asks of the Linux EEVDF scheduler (6.12+, "
+                        "unprivileged; wakes it on time under load); 0 = kernel default",
     "timing_log": "write per-step timings (.npz) here at exit",
 }
 
@@ -150,6 +153,7 @@ READ_ONLY_WHY = {
     "max_catchup_s": "the stepping process fixes its catch-up bound at start-up",
     "spin_us": "the stepping process fixes its busy-wait at start-up",
     "stepper_priority": "the scheduling class is set once at start-up",
+    "stepper_slice_us": "the scheduler slice is set once at start-up",
     "timing_log": "the stepping process opens its log at start-up",
 }
 
@@ -195,6 +199,7 @@ class SimConfig:
     spin_us: float
     stepper_priority: int
     timing_log: str
+    stepper_slice_us: float = 100.0
     initial_state: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -248,6 +253,11 @@ def validate_config(raw: Mapping[str, Any]) -> SimConfig:
     dur = _num("duration_s", v["duration_s"], 0.0, 1e7)
     catch = _num("max_catchup_s", v["max_catchup_s"], 0.0, 60.0)
     spin = _num("spin_us", v["spin_us"], 0.0, 10000.0)
+    slice_us = v["stepper_slice_us"]
+    if isinstance(slice_us, bool) or not isinstance(slice_us, (int, float)) or not (
+            slice_us == 0 or 100.0 <= slice_us <= 100000.0):
+        raise ParameterError(f"parameter stepper_slice_us: must be 0 (kernel default) or in "
+                             f"[100, 100000] us (the kernel's range), got {slice_us!r}")
     prio = v["stepper_priority"]
     if isinstance(prio, bool) or not isinstance(prio, int) or not 0 <= prio <= 99:
         raise ParameterError(f"parameter stepper_priority: must be an integer in [0, 99], got {prio!r}")
@@ -281,6 +291,7 @@ def validate_config(raw: Mapping[str, Any]) -> SimConfig:
         record=v["record"], bag_directory=v["bag_directory"], bag_name=name,
         diagnostics_rate_hz=diag, duration_s=dur, start_paused=v["start_paused"],
         max_catchup_s=catch, spin_us=spin, stepper_priority=prio, timing_log=v["timing_log"],
+        stepper_slice_us=float(slice_us),
         initial_state={k: float(x) for k, x in init.items()})
 
 
@@ -725,7 +736,8 @@ def _make_node_class():
                 max_catchup_steps=int(math.ceil(cfg.max_catchup_s * cfg.step_rate_hz)),
                 start_paused=cfg.start_paused,
                 max_steps=int(round(cfg.duration_s * cfg.step_rate_hz)), spin_us=cfg.spin_us,
-                timing_log=cfg.timing_log, priority=cfg.stepper_priority)
+                timing_log=cfg.timing_log, priority=cfg.stepper_priority,
+                slice_us=cfg.stepper_slice_us)
             self.proc = S.start_stepper(scfg)
             try:
                 S.wait_ready(self.shared, self.proc, timeout_s=120.0)

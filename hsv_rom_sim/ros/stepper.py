@@ -26,11 +26,15 @@ and busy-waits the rest. A late loop does not sleep, so it catches up back to ba
 ``max_catchup_steps`` behind; beyond that the schedule moves on and the skipped slots count
 as missed steps. A step that starts more than one period late counts as an overrun. Sim time is
 k dt, so the trajectory depends only on the command each step reads, never on wall-clock jitter.
-``rtf = 0`` runs as fast as possible.
+``rtf = 0`` runs as fast as possible. In real-time runs the process asks, unprivileged, for a
+1 ns timer slack and a short EEVDF time slice (``slice_us``, Linux 6.12+; see
+:func:`request_low_latency`), so that it wakes on time while the rclpy process and the user's
+own processes share the cores; ``priority`` > 0 (SCHED_FIFO, needs CAP_SYS_NICE) goes further.
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import signal
@@ -150,6 +154,7 @@ class StepperConfig:
     timing_log: str = ""            # .npz with per-step k, step_us, lateness_us at exit
     parent_pid: int = 0
     priority: int = 0               # > 0: SCHED_FIFO at this priority (real-time runs only)
+    slice_us: float = 100.0         # EEVDF slice asked for (real-time runs; 0 = kernel default)
     warm_cache: bool = True         # one throw-away step (FixedStepSim.warm) in each busy-wait
 
 
@@ -162,6 +167,43 @@ def set_realtime_priority(priority: int) -> str | None:
         return None
     except (AttributeError, PermissionError, OSError) as exc:
         return f"cannot set SCHED_FIFO priority {priority}: {exc}"
+
+
+class _SchedAttr(ctypes.Structure):
+    """struct sched_attr of sched_setattr(2)."""
+    _fields_ = [("size", ctypes.c_uint32), ("sched_policy", ctypes.c_uint32),
+                ("sched_flags", ctypes.c_uint64), ("sched_nice", ctypes.c_int32),
+                ("sched_priority", ctypes.c_uint32), ("sched_runtime", ctypes.c_uint64),
+                ("sched_deadline", ctypes.c_uint64), ("sched_period", ctypes.c_uint64),
+                ("sched_util_min", ctypes.c_uint32), ("sched_util_max", ctypes.c_uint32)]
+
+
+_SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}
+_PR_SET_TIMERSLACK = 29
+
+
+def request_low_latency(slice_us: float) -> str | None:
+    """Unprivileged wake-up latency settings for this process (Linux): timer slack 1 ns (sleeps
+    end on time, not up to 50 us late) and, where the kernel's EEVDF scheduler honours it (6.12
+    and later), a time slice of ``slice_us`` for normal scheduling, so that on waking this
+    process preempts a longer-slice one instead of waiting for it. Returns an error text or None.
+    """
+    if not sys.platform.startswith("linux"):
+        return "low-latency settings need Linux"
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+        nr = _SYS_SCHED_SETATTR.get(os.uname().machine)
+        if nr is None or slice_us <= 0 or os.sched_getscheduler(0) != os.SCHED_OTHER:
+            return None                  # (a real-time policy needs no slice, and keeps its own)
+        attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER,
+                          sched_nice=os.getpriority(os.PRIO_PROCESS, 0),
+                          sched_runtime=int(slice_us * 1000))
+        if libc.syscall(nr, 0, ctypes.byref(attr), 0) != 0:
+            return f"sched_setattr slice {slice_us:g} us: {os.strerror(ctypes.get_errno())}"
+    except (OSError, AttributeError) as exc:
+        return f"low-latency settings: {exc}"
+    return None
 
 
 def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns,
@@ -185,21 +227,51 @@ def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns,
     return now
 
 
+def _low_latency_state() -> tuple[int, int] | None:
+    """(timer slack ns, EEVDF slice ns) of this thread, to restore after :func:`request_low_latency`."""
+    nr = {"x86_64": 315, "aarch64": 275}.get(os.uname().machine) if sys.platform.startswith("linux") else None
+    if nr is None:
+        return None
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        slack = libc.prctl(_PR_SET_TIMERSLACK + 1, 0, 0, 0, 0)       # PR_GET_TIMERSLACK
+        attr = _SchedAttr()
+        if libc.syscall(nr, 0, ctypes.byref(attr), ctypes.sizeof(_SchedAttr), 0) != 0:
+            return None
+        return int(slack), int(attr.sched_runtime)
+    except (OSError, AttributeError):
+        return None
+
+
 def floor_loop(rate_hz: float, seconds: float, spin_us: float = 200.0,
-               max_catchup_steps: int | None = None, priority: int = 0) -> dict[str, Any]:
+               max_catchup_steps: int | None = None, priority: int = 0,
+               slice_us: float = 100.0) -> dict[str, Any]:
     """The host's floor: the stepper's pacing with no model and no ROS, for ``seconds``.
 
-    Same absolute schedule, sleep-until and bounded catch-up as :func:`run_stepper` (and the
-    same scheduling ``priority``, restored afterwards); returns lateness_us (array), missed
-    steps, ticks and wall time.
+    Same absolute schedule, sleep-until and bounded catch-up as :func:`run_stepper`, and the
+    same scheduling (``priority``, and the low-latency settings of ``slice_us`` the stepper asks
+    for), restored afterwards; returns lateness_us (array), missed steps, ticks and wall time.
     """
+    if slice_us >= 0:
+        before = _low_latency_state()
+        err = request_low_latency(slice_us) if slice_us > 0 else None
+        try:
+            return floor_loop(rate_hz, seconds, spin_us, max_catchup_steps, priority, -1.0)
+        finally:
+            if before is not None and not err:
+                libc = ctypes.CDLL(None, use_errno=True)
+                libc.prctl(_PR_SET_TIMERSLACK, before[0], 0, 0, 0)
+                attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.sched_getscheduler(0),
+                                  sched_nice=os.getpriority(os.PRIO_PROCESS, 0),
+                                  sched_runtime=before[1])
+                libc.syscall(_SYS_SCHED_SETATTR[os.uname().machine], 0, ctypes.byref(attr), 0)
     if priority > 0:
         before = (os.sched_getscheduler(0), os.sched_getparam(0))
         err = set_realtime_priority(priority)
         if err:
             raise PermissionError(err)
         try:
-            return floor_loop(rate_hz, seconds, spin_us, max_catchup_steps, 0)
+            return floor_loop(rate_hz, seconds, spin_us, max_catchup_steps, 0, -1.0)
         finally:
             os.sched_setscheduler(0, before[0], before[1])
     period = int(round(1e9 / rate_hz))
@@ -506,6 +578,10 @@ def run_stepper(cfg: StepperConfig) -> int:
         err = set_realtime_priority(cfg.priority)
         if err:
             print(f"stepper: {err}; running at normal priority", file=sys.stderr, flush=True)
+    if rtf > 0:
+        err = request_low_latency(cfg.slice_us)
+        if err:
+            print(f"stepper: {err}", file=sys.stderr, flush=True)
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the terminal's Ctrl-C is the node's to handle
 
