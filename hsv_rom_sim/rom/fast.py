@@ -81,7 +81,7 @@ def _kernel():
 
         @njit(cache=True, fastmath={"reassoc", "contract"})
         def matvec(C, feat, out):  # pragma: no cover - jitted
-            # out = C feat, C (q, E) row-major; eight, then four, then single rows per pass
+            # out = C feat, C (q, E) row-major; eight rows per pass over feat, then single rows
             q, E = C.shape
             i = 0
             while i + 8 <= q:
@@ -112,22 +112,6 @@ def _kernel():
                 out[i + 6] = s6
                 out[i + 7] = s7
                 i += 8
-            while i + 4 <= q:
-                s0 = 0.0
-                s1 = 0.0
-                s2 = 0.0
-                s3 = 0.0
-                for e in range(E):
-                    f = feat[e]
-                    s0 += C[i, e] * f
-                    s1 += C[i + 1, e] * f
-                    s2 += C[i + 2, e] * f
-                    s3 += C[i + 3, e] * f
-                out[i] = s0
-                out[i + 1] = s1
-                out[i + 2] = s2
-                out[i + 3] = s3
-                i += 4
             while i < q:
                 s0 = 0.0
                 for e in range(E):

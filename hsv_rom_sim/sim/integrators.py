@@ -122,7 +122,11 @@ class FixedStepSim:
         if not math.isfinite(x.sum()):          # any NaN or Inf (or overflow) in the state
             self.status = StepStatus.DIVERGED
             return self.status
-        return self._accept(x, fins, (fins - self.fins) / dt, None)
+        env = self.envelope
+        if env is None or env.inside_point(x, fins):
+            return self._take(x, fins, (fins - self.fins) / dt, None, 0)
+        st = env.status(x, fins)
+        return self._take(x, fins, (fins - self.fins) / dt, st, int(np.count_nonzero(st)))
 
     def _step_compiled(self, cmd: np.ndarray) -> StepStatus:
         """:meth:`step` through the model's compiled step (rom/fast.py): the same arithmetic,
@@ -138,25 +142,7 @@ class FixedStepSim:
         if code == 2:
             self.status = StepStatus.DIVERGED
             return self.status
-        status = StepStatus.OK
-        if code == 0 or env is None:
-            if self.n_outside:
-                self.env_status = st
-                self.n_outside = 0
-        else:
-            self.env_status = st
-            self.n_outside = nout
-            if env.policy == "hold":
-                self.status = StepStatus.HELD
-                return self.status
-            status = StepStatus.STOPPED if env.policy == "stop" else StepStatus.OUTSIDE
-        self.fin_rate = fin_rate
-        self.x = x
-        self.fins = fins
-        self.k += 1
-        self.t = self.k * self.dt
-        self.status = status
-        return status
+        return self._take(x, fins, fin_rate, st if code == 1 and env is not None else None, nout)
 
     def warm(self) -> None:
         """Evaluate a step from the current state and discard it (brings the model's code and
@@ -169,24 +155,23 @@ class FixedStepSim:
         else:
             self.rate(self.x, self.fins)
 
-    def _accept(self, x: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
-                inside: bool | None) -> StepStatus:
-        """Envelope policy, then take the step (``inside``: known already, or None)."""
+    def _take(self, x: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
+              outside: np.ndarray | None, n_outside: int) -> StepStatus:
+        """Apply the envelope policy to a finite step and take it. ``outside``: the envelope
+        status (int8 per variable) when the step leaves the envelope, else None."""
         status = StepStatus.OK
         env = self.envelope
-        if env is not None:
-            if inside if inside is not None else env.inside_point(x, fins):
-                if self.n_outside:
-                    self.env_status = np.zeros(env.dim, dtype=np.int8)
-                    self.n_outside = 0
-            else:
-                st = env.status(x, fins)
-                self.env_status = st
-                self.n_outside = int(np.count_nonzero(st))
-                if env.policy == "hold":
-                    self.status = StepStatus.HELD
-                    return self.status
-                status = StepStatus.STOPPED if env.policy == "stop" else StepStatus.OUTSIDE
+        if outside is None:
+            if self.n_outside:
+                self.env_status = np.zeros(env.dim, dtype=np.int8)
+                self.n_outside = 0
+        else:
+            self.env_status = outside
+            self.n_outside = n_outside
+            if env.policy == "hold":
+                self.status = StepStatus.HELD
+                return self.status
+            status = StepStatus.STOPPED if env.policy == "stop" else StepStatus.OUTSIDE
         self.fin_rate = fin_rate
         self.x = x
         self.fins = fins
