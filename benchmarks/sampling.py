@@ -6,7 +6,8 @@
 ``--batch`` points (the sampler's default ``chunk_size``, 1000). ``jacobian_points_per_s_loop``
 is one point per call. ``jacobian_points_per_s_single_call`` puts all points in one call: its
 output (43 MB at 20,000 points) is above glibc's 32 MB mmap threshold, so every call pays fresh
-page faults, which is why the sampler works in chunks. All three are measured in the same run,
+page faults, which is why the sampler works in chunks. ``pool_sample_points_per_s`` is a whole
+``sample()`` run (LHS, chunks of 2,500 on a warm pool of all cores, results gathered). All three are measured in the same run,
 alternating, and medians are quoted; ``batch_speedup`` is the median of per-repeat ratios.
 """
 from __future__ import annotations
@@ -17,7 +18,7 @@ import time
 
 
 from hsv_rom_sim.plants import SpringMassChain
-from hsv_rom_sim.sampling import complex_step_jacobians, latin_hypercube, sample
+from hsv_rom_sim.sampling import LocalExecutor, complex_step_jacobians, latin_hypercube, sample
 from _figures import print_figures, write_json
 
 
@@ -51,10 +52,11 @@ def main() -> None:
         batch.append(b)
         loop.append(lp)
         ratio.append(b / lp)
-    t = time.perf_counter()
-    sample(plant, None, args.points, 2, "jacobians", executor={"type": "local", "workers": 0},
-           chunk_size=2500)
-    pool_s = time.perf_counter() - t
+    with LocalExecutor(0) as pool:               # all cores, started before the timed run
+        pool.warm(plant)
+        t = time.perf_counter()
+        sample(plant, None, args.points, 2, "jacobians", executor=pool, chunk_size=2500)
+        pool_s = time.perf_counter() - t
     out = {
         "plant": "chain n_masses=8 order=4",
         "points": args.points,
