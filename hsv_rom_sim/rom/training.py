@@ -182,17 +182,9 @@ class TrainConfig:
 def load_train_config(source: str | Path | Mapping[str, Any],
                       overrides: Mapping[str, Any] | None = None) -> TrainConfig:
     """A :class:`TrainConfig` from a YAML file or mapping, then ``overrides``; errors name the field."""
-    from ..sampling.config import read_yaml
-    base_dir = None
-    if isinstance(source, (str, Path)):
-        base_dir = str(Path(source).resolve().parent)
-        cfg = read_yaml(source)
-    else:
-        cfg = dict(source)
-    cfg.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    unknown = set(cfg) - _KEYS
-    if unknown:
-        raise ValueError(f"unknown keys {sorted(unknown)} (allowed: {sorted(_KEYS)})")
+    from ..util.yamlio import read_config
+    cfg, where = read_config(source, _KEYS, overrides)
+    base_dir = str(where) if where is not None else None
     for k in ("forms", "orders", "ranks"):
         if k in cfg and not isinstance(cfg[k], (list, tuple)):
             cfg[k] = [cfg[k]]
