@@ -84,13 +84,18 @@ def test_no_jit_switch_gives_the_numpy_path():
 
 @pytest.mark.skipif(not jit_available(), reason="numba not installed (the 'fast' extra)")
 def test_fused_rk4_step_is_bit_identical_to_the_generic_step():
+    """The compiled step's RK4 (ideal actuator, fins = command) equals rk4_step(rate, ...)."""
+    from hsv_rom_sim.rom.fast import step_params
     from hsv_rom_sim.sim.integrators import rk4_step
     m = load_model(default_model_path())
     rng = np.random.default_rng(4)
     n = m.n_states
-    for w in m.box.from_unit01(rng.random((200, m.box.dim))):
-        for dt in (1e-3, 2e-3, 1e-2):
-            assert np.array_equal(m.rate.rk4_step(w[:n], w[n:], dt), rk4_step(m.rate, w[:n], w[n:], dt))
+    for dt in (1e-3, 2e-3, 1e-2):
+        prm = step_params(FinActuator(), None, dt, n, m.n_inputs)
+        for w in m.box.from_unit01(rng.random((200, m.box.dim))):
+            x1, fins, _, code, _, _ = m.rate.sim_step(w[:n], w[n:], w[n:], *prm)
+            assert code == 0 and np.array_equal(fins, w[n:])
+            assert np.array_equal(x1, rk4_step(m.rate, w[:n], w[n:], dt))
 
 
 @needs_jit

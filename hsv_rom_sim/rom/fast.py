@@ -74,7 +74,7 @@ def monomial_runs(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def _kernel():
-    """(rate kernel, fused RK4 kernel), compiled once per process (cached on disk)."""
+    """(rate, whole-run and whole-step kernels), compiled once per process (cached on disk)."""
     global _KERNEL
     if _KERNEL is None:
         from numba import njit
@@ -224,7 +224,7 @@ def _kernel():
             return K
 
         @njit(cache=True)
-        def sim_step(x, fins, cmd, prm, eidx, ci, cf, C, work):  # pragma: no cover - jitted
+        def sim_step(x, fins, cmd, prm, eidx, ci, cf, C, z, feat):  # pragma: no cover - jitted
             # one FixedStepSim step: actuator, RK4, finiteness, envelope. prm = [dt, L, lag, r,
             # lo_all (n+m), hi_all (n+m), lo (d), hi (d)] (see step_params); eidx (d,) indexes
             # the envelope variables in [x; fins]. Returns (x', fins', fin_rate, code, status
@@ -235,8 +235,7 @@ def _kernel():
             dt = prm[0]
             new = np.empty(m)
             actuate(fins, cmd, prm[1], prm[2], prm[3], new)
-            nd = ci[0]
-            xn = rk4_1step(x, new, dt, ci, cf, C, work[:nd], work[nd:])
+            xn = rk4_1step(x, new, dt, ci, cf, C, z, feat)
             fr = np.empty(m)
             for i in range(m):
                 fr[i] = (new[i] - fins[i]) / dt
@@ -268,7 +267,7 @@ def _kernel():
                         nout += 1
             return xn, new, fr, code, st, nout
 
-        _KERNEL = (rate_1step, rk4_1step, rk4_run, sim_step)
+        _KERNEL = (rate_1step, rk4_run, sim_step)
     return _KERNEL
 
 
@@ -305,7 +304,7 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
     exponents (T, d) and coef (n, T) are the model's exact monomial form; poly_index (d,) picks
     each polynomial input from [x; u]. Compiled on first use (cached on disk by numba).
     """
-    kern, rk4, run, step = _kernel()
+    kern, run, step = _kernel()
     idx = np.asarray(poly_index, dtype=np.int64)
     ex = np.asarray(exponents, dtype=np.int64)
     C = np.asarray(coef, dtype=float)
@@ -327,10 +326,6 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
         """State rates (n,) at one state x (n,) and input u (m,): compiled single-point path."""
         return kern(x, u, ci, cf, Ce, z, feat)
 
-    def rk4_step(x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-        """One classical RK4 step with u held, fused: equals sim.integrators.rk4_step(rate, ...)."""
-        return rk4(x, u, dt, ci, cf, Ce, z, feat)
-
     def rk4_run(x0: np.ndarray, fins0: np.ndarray, cmds: np.ndarray, dt: float, actuator,
                 X: np.ndarray, F: np.ndarray, FR: np.ndarray) -> int:
         """A whole fixed-step run in one call (see sim.integrators.simulate_rk4): rows 1..k of
@@ -340,20 +335,16 @@ def build_rate_1step(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndar
                    np.ascontiguousarray(cmds, dtype=float), float(dt), L, lag, r,
                    ci, cf, Ce, z, feat, X, F, FR)
 
-    work = np.empty(d + E)
-
     def sim_step(x: np.ndarray, fins: np.ndarray, cmd: np.ndarray, prm: np.ndarray,
                  eidx: np.ndarray):
         """One FixedStepSim step in one call: (x', fins', fin_rate, code, envelope status int8
         (d,), outside count), code 0 inside, 1 outside, 2 x' not finite; ``prm``, ``eidx`` from
         :func:`step_params`."""
-        return step(x, fins, cmd, prm, eidx, ci, cf, Ce, work)
+        return step(x, fins, cmd, prm, eidx, ci, cf, Ce, z, feat)
 
-    rate.rk4_step = rk4_step                               # found by FixedStepSim
     rate.rk4_run = rk4_run                                 # found by simulate_rk4
     rate.sim_step = sim_step                               # found by FixedStepSim
     rate(np.zeros(n_states), np.zeros(n_inputs))          # compile (or load from the cache) now
-    rk4_step(np.zeros(n_states), np.zeros(n_inputs), 1e-3)
     from ..sim.actuator import IDEAL_ACTUATOR
     rk4_run(np.zeros(n_states), np.zeros(n_inputs), np.zeros((1, n_inputs)), 1e-3, IDEAL_ACTUATOR,
             np.empty((2, n_states)), np.empty((2, n_inputs)), np.empty((2, n_inputs)))

@@ -179,7 +179,16 @@ class _SchedAttr(ctypes.Structure):
 
 
 _SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}
+_SYS_SCHED_GETATTR = {"x86_64": 315, "aarch64": 275}
 _PR_SET_TIMERSLACK = 29
+_PR_GET_TIMERSLACK = 30
+
+
+def _set_slice(libc: Any, slice_ns: int) -> bool:
+    """sched_setattr(SCHED_OTHER, this nice, runtime = ``slice_ns``) for this thread."""
+    attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER,
+                      sched_nice=os.getpriority(os.PRIO_PROCESS, 0), sched_runtime=int(slice_ns))
+    return libc.syscall(_SYS_SCHED_SETATTR[os.uname().machine], 0, ctypes.byref(attr), 0) == 0
 
 
 def request_low_latency(slice_us: float) -> str | None:
@@ -193,13 +202,10 @@ def request_low_latency(slice_us: float) -> str | None:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
-        nr = _SYS_SCHED_SETATTR.get(os.uname().machine)
-        if nr is None or slice_us <= 0 or os.sched_getscheduler(0) != os.SCHED_OTHER:
+        if (os.uname().machine not in _SYS_SCHED_SETATTR or slice_us <= 0
+                or os.sched_getscheduler(0) != os.SCHED_OTHER):
             return None                  # (a real-time policy needs no slice, and keeps its own)
-        attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER,
-                          sched_nice=os.getpriority(os.PRIO_PROCESS, 0),
-                          sched_runtime=int(slice_us * 1000))
-        if libc.syscall(nr, 0, ctypes.byref(attr), 0) != 0:
+        if not _set_slice(libc, slice_us * 1000):
             return f"sched_setattr slice {slice_us:g} us: {os.strerror(ctypes.get_errno())}"
     except (OSError, AttributeError) as exc:
         return f"low-latency settings: {exc}"
@@ -229,12 +235,12 @@ def sleep_until(deadline_ns: int, spin_ns: int, clock=time.perf_counter_ns,
 
 def _low_latency_state() -> tuple[int, int] | None:
     """(timer slack ns, EEVDF slice ns) of this thread, to restore after :func:`request_low_latency`."""
-    nr = {"x86_64": 315, "aarch64": 275}.get(os.uname().machine) if sys.platform.startswith("linux") else None
+    nr = _SYS_SCHED_GETATTR.get(os.uname().machine) if sys.platform.startswith("linux") else None
     if nr is None:
         return None
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        slack = libc.prctl(_PR_SET_TIMERSLACK + 1, 0, 0, 0, 0)       # PR_GET_TIMERSLACK
+        slack = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
         attr = _SchedAttr()
         if libc.syscall(nr, 0, ctypes.byref(attr), ctypes.sizeof(_SchedAttr), 0) != 0:
             return None
@@ -261,10 +267,8 @@ def floor_loop(rate_hz: float, seconds: float, spin_us: float = 200.0,
             if before is not None and not err:
                 libc = ctypes.CDLL(None, use_errno=True)
                 libc.prctl(_PR_SET_TIMERSLACK, before[0], 0, 0, 0)
-                attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.sched_getscheduler(0),
-                                  sched_nice=os.getpriority(os.PRIO_PROCESS, 0),
-                                  sched_runtime=before[1])
-                libc.syscall(_SYS_SCHED_SETATTR[os.uname().machine], 0, ctypes.byref(attr), 0)
+                if os.sched_getscheduler(0) == os.SCHED_OTHER:
+                    _set_slice(libc, before[1])
     if priority > 0:
         before = (os.sched_getscheduler(0), os.sched_getparam(0))
         err = set_realtime_priority(priority)

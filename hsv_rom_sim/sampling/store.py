@@ -48,6 +48,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     atomic_write(path, data)
 
 
+def chunk_paths(directory: str | os.PathLike, index: int) -> tuple[Path, Path]:
+    """(.npz, .sha256) paths of chunk ``index`` in a store directory."""
+    d = Path(directory)
+    return d / f"chunk_{index:06d}.npz", d / f"chunk_{index:06d}.sha256"
+
+
 def write_chunk(directory: str | os.PathLike, index: int, arrays: Mapping[str, np.ndarray]) -> None:
     """Write chunk ``index`` of the store at ``directory`` (already created by
     :class:`SampleStore`): the .npz atomically, then its sha256. Safe to call from a worker
@@ -55,9 +61,9 @@ def write_chunk(directory: str | os.PathLike, index: int, arrays: Mapping[str, n
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     data = buf.getvalue()
-    d = Path(directory)
-    atomic_write_bytes(d / f"chunk_{index:06d}.npz", data)
-    atomic_write_bytes(d / f"chunk_{index:06d}.sha256", (hashlib.sha256(data).hexdigest() + "\n").encode())
+    data_path, sum_path = chunk_paths(directory, index)
+    atomic_write_bytes(data_path, data)
+    atomic_write_bytes(sum_path, (hashlib.sha256(data).hexdigest() + "\n").encode())
 
 
 class SampleStore:
@@ -90,7 +96,7 @@ class SampleStore:
         return cls(Path(root) / spec_hash({"format_version": FORMAT_VERSION, **dict(spec)}), spec)
 
     def _paths(self, index: int) -> tuple[Path, Path]:
-        return self.dir / f"chunk_{index:06d}.npz", self.dir / f"chunk_{index:06d}.sha256"  # as write_chunk
+        return chunk_paths(self.dir, index)
 
     def has(self, index: int) -> bool:
         """True if chunk ``index`` is complete and passes its checksum."""

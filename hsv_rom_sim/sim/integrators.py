@@ -84,9 +84,8 @@ class FixedStepSim:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: must be a finite number of seconds > 0, got {dt!r}")
         self.rate = _rate_of(rate, batched=False)
-        # a compiled model offers a fused RK4 step (rom/fast.py), identical to rk4_step(rate, ...)
-        self._rk4 = getattr(self.rate, "rk4_step", None)
-        # ... and a whole step (actuator, RK4, finiteness, envelope test) in one call
+        # a compiled model (rom/fast.py) offers the whole step - actuator, RK4, finiteness,
+        # envelope status - in one call, the same arithmetic as the generic path below
         self._step = getattr(self.rate, "sim_step", None)
         self._act_key: tuple | None = None
         self.dt = float(dt)
@@ -118,7 +117,7 @@ class FixedStepSim:
             return self._step_compiled(cmd)
         dt = self.dt
         fins = self.actuator.step(self.fins, cmd, dt)
-        x = self._rk4(self.x, fins, dt) if self._rk4 is not None else rk4_step(self.rate, self.x, fins, dt)
+        x = rk4_step(self.rate, self.x, fins, dt)
         if not math.isfinite(x.sum()):          # any NaN or Inf (or overflow) in the state
             self.status = StepStatus.DIVERGED
             return self.status
@@ -147,13 +146,10 @@ class FixedStepSim:
     def warm(self) -> None:
         """Evaluate a step from the current state and discard it (brings the model's code and
         arrays back into the caches before a timed step; the stepper calls it while waiting)."""
-        if self._step is not None:
-            if self._act_key is not None:
-                self._step(self.x, self.fins, self.fins, *self._prm)
-        elif self._rk4 is not None:
-            self._rk4(self.x, self.fins, self.dt)
-        else:
+        if self._step is None:
             self.rate(self.x, self.fins)
+        elif self._act_key is not None:
+            self._step(self.x, self.fins, self.fins, *self._prm)
 
     def _take(self, x: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
               outside: np.ndarray | None, n_outside: int) -> StepStatus:
