@@ -582,10 +582,19 @@ def run_stepper(cfg: StepperConfig) -> int:
         err = set_realtime_priority(cfg.priority)
         if err:
             print(f"stepper: {err}; running at normal priority", file=sys.stderr, flush=True)
-    if rtf > 0:
-        err = request_low_latency(cfg.slice_us)
-        if err:
-            print(f"stepper: {err}", file=sys.stderr, flush=True)
+    low_latency = False
+
+    def enter_real_time() -> None:
+        """Low-latency wake-ups, once, when the run first paces to the wall clock (at start-up,
+        or when Op.CONFIGURE turns an as-fast-as-possible run into a real-time one)."""
+        nonlocal low_latency
+        if rtf > 0 and not low_latency:
+            low_latency = True
+            err = request_low_latency(cfg.slice_us)
+            if err:
+                print(f"stepper: {err}", file=sys.stderr, flush=True)
+
+    enter_real_time()
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the terminal's Ctrl-C is the node's to handle
 
@@ -650,6 +659,7 @@ def run_stepper(cfg: StepperConfig) -> int:
                         rtf = new["rtf"]
                         period = int(round(dt / rtf * 1e9)) if rtf > 0 else 0
                         t0, j = clock(), 0          # a fresh schedule at the new rate
+                        enter_real_time()
                     if arg & CFG_ACTUATOR:
                         sim.actuator = new["actuator"]
                     if arg & CFG_ENVELOPE:
