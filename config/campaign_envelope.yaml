@@ -1,7 +1,8 @@
 # Monte Carlo campaign on the shipped envelope model (the whole flight envelope, all axes): the
 # paper's 1-deg pitch top-hat flown through severe Dryden turbulence (MIL-F-8785C; light and
 # moderate are zero at this vehicle's 25 km), every fin biased independently (the envelope model
-# takes it: each fin may move +-5 deg about trim). Dispersions are offsets about trim in the units
+# takes it: each fin may move +-5 deg about trim), over dispersed vehicles (mass, pitch inertia,
+# CG, pitching-moment and normal-force coefficients). State dispersions are offsets about trim in the units
 # given (deg, deg/s converted to SI at load). Each run's turbulence comes from its own seed
 # (run_seeds(seed, run)): the same gusts in any batch, on any worker, and offline.
 model: envelope            # default | envelope | paper | a path
@@ -20,6 +21,12 @@ dispersions:
   fin_bias:      {dist: normal, sigma: 0.05, unit: deg, clip: 3}    # every fin, independently
   command_delay: {dist: uniform, min: 0.0, max: 0.02, unit: s}
   command_scale: {dist: normal, mean: 1.0, sigma: 0.1, clip: 3}
+  # the vehicle (no retraining: the envelope model's exact rigid-body part and its loads)
+  mass_scale:    {dist: normal, sigma: 0.02, clip: 3}              # mass factor, mean 1
+  iyy_scale:     {dist: normal, sigma: 0.03, clip: 3}              # pitch inertia factor
+  cg_x:          {dist: normal, sigma: 5.0, unit: mm, clip: 3}     # CG offset along the body x axis
+  coeff_scale:M: {dist: normal, sigma: 0.03, clip: 3}              # pitching-moment coefficient factor
+  coeff_bias:Z:  {dist: normal, sigma: 2.0e-5, clip: 3}            # normal-force coefficient bias
 air:
   turbulence: severe       # none | light | moderate | severe | extreme
   gusts: ["w,3.0,150,2.0"] # a 3-m/s vertical 1-cos gust over 150 m at 2 s

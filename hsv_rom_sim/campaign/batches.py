@@ -18,7 +18,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .config import CampaignConfig
-from .flight import envelope_for, flight_plan, fly_batch
+from .flight import campaign_rates, envelope_for, flight_plan, fly_batch
 
 __all__ = ["TraceStats", "BatchResult", "BatchContext", "BatchFailed", "run_batch", "fly_rows", "run_seeds",
            "campaign_air",
@@ -208,8 +208,8 @@ def fly_rows(cfg: CampaignConfig, dyn: Any, index: int, rows: np.ndarray, sample
     rows = np.asarray(rows, dtype=np.int64)
     X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, samples, rows.size)
     air = campaign_air(cfg, dyn, dt, seeds)
-    fb = fly_batch(dyn.rates, X0, F0, commands, n_steps, dt, cfg.decimation, envelope_for(dyn, cfg.envelope_rtol),
-                   progress=progress, air=air)
+    fb = fly_batch(campaign_rates(dyn, samples, rows.size), X0, F0, commands, n_steps, dt, cfg.decimation,
+                   envelope_for(dyn, cfg.envelope_rtol), progress=progress, air=air)
     valid = ~(fb.left_box | fb.diverged)
     x0, u0 = (np.asarray(a, dtype=float) for a in dyn.trim)
     pos = np.searchsorted(rows, keep)

@@ -18,6 +18,12 @@
       fin2:          {dist: normal, sigma: 0.01, unit: deg}       # one fin's bias
       command_delay: {dist: uniform, min: 0.0, max: 0.02, unit: s}
       command_scale: {dist: normal, mean: 1.0, sigma: 0.05}       # manoeuvre amplitude factor
+      mass_scale:    {dist: normal, sigma: 0.02}                  # vehicle mass factor (mean 1)
+      iyy_scale:     {dist: normal, sigma: 0.03}                  # also inertia_scale, ixx_, izz_
+      cg_x:          {dist: normal, sigma: 5, unit: mm}           # CG offset, body axes (cg_y, cg_z)
+      coeff_scale:   {dist: normal, sigma: 0.03}                  # every load coefficient, one factor
+      coeff_scale:M: {dist: normal, sigma: 0.05}                  # one load's (X Y Z L M N Q1 Q2)
+      coeff_bias:N:  {dist: normal, sigma: 1e-5}                  # a bias in coefficient units
     reference_check: {runs: 5}     # fly a random subset on the reference plant and compare
     output: campaigns/paper
     batch_size: 1000               # runs flown together in one task (memory ~ batch_size)
@@ -32,8 +38,16 @@ Distributions: ``normal`` (mean default 0, sigma > 0, optional ``clip`` in sigma
 ``uniform`` (min < max). A state name disperses the initial state about trim; an input name or
 ``fin_bias`` adds a constant bias to the fin commands (independently per fin;
 ``common_fin_bias`` one bias shared by all fins, i.e. a pitch-trim error); ``command_delay`` shifts the manoeuvre in
-time (s, >= 0 after sampling); ``command_scale`` scales its amplitude. Mass properties are not
-inputs of a trained ROM, so they cannot be dispersed here (train a model with them as parameters).
+time (s, >= 0 after sampling); ``command_scale`` scales its amplitude.
+
+Vehicle dispersions (no retraining: they enter the exact part of a loads-form model, the
+envelope ROM or the reference plant; plants/flow.py ``VehicleDispersion``): ``mass_scale``,
+``inertia_scale`` (Ixx, Iyy and Izz together) and ``ixx_scale`` / ``iyy_scale`` / ``izz_scale``
+(factors, mean default 1, multiplied), ``cg_x`` / ``cg_y`` / ``cg_z`` (CG offset from the loads'
+reference point in body axes, m), ``coeff_scale`` (one factor on every aerodynamic load
+coefficient), ``coeff_scale:<load>`` and ``coeff_bias:<load>`` (one load's factor and bias in
+coefficient units; loads X Y Z L M N Q1 Q2 for the IC3X). The paper's form learns the rates
+themselves and refuses them by name.
 
 Batches and executors: the dispersions of all ``runs`` are drawn once (LHS or random over all
 runs), then the runs are flown in batches of ``batch_size`` (the last one shorter), each batch a
@@ -63,10 +77,22 @@ from ..util.validate import Field, check_fields
 from ..util.yamlio import read_config
 
 __all__ = ["Dispersion", "CampaignConfig", "ExecutorConfig", "load_campaign_config", "SPECIAL_DISPERSIONS",
-           "EXECUTOR_TYPES"]
+           "EXECUTOR_TYPES", "VEHICLE_DISPERSIONS", "VEHICLE_LOAD_PREFIXES", "is_vehicle_dispersion"]
 
 SPECIAL_DISPERSIONS = ("fin_bias", "common_fin_bias", "command_delay", "command_scale")
-MASS_PROPERTY_NAMES = ("mass", "mass_kg", "ixx", "iyy", "izz", "cg", "cg_x", "inertia")
+#: The vehicle dispersions (campaign/flight.py vehicle_of) and their SI units ("" a factor).
+VEHICLE_DISPERSIONS: dict[str, str] = {"mass_scale": "", "inertia_scale": "", "ixx_scale": "", "iyy_scale": "",
+                                       "izz_scale": "", "cg_x": "m", "cg_y": "m", "cg_z": "m", "coeff_scale": ""}
+_POSITIVE = ("mass_scale", "inertia_scale", "ixx_scale", "iyy_scale", "izz_scale")
+#: Per-load vehicle dispersions: ``coeff_scale:<load>``, ``coeff_bias:<load>``.
+VEHICLE_LOAD_PREFIXES = ("coeff_scale:", "coeff_bias:")
+#: Names a user may try for mass properties, answered with the names above.
+MASS_PROPERTY_NAMES = ("mass", "mass_kg", "ixx", "iyy", "izz", "cg", "inertia", "cg_offset")
+
+
+def is_vehicle_dispersion(name: str) -> bool:
+    """Whether ``name`` disperses the vehicle (mass properties or load coefficients)."""
+    return name in VEHICLE_DISPERSIONS or name.startswith(VEHICLE_LOAD_PREFIXES)
 EXECUTOR_TYPES = ("local", "dask")
 
 
@@ -140,7 +166,8 @@ def _parse_dispersion(name: str, spec: Any, si_unit: str | None) -> Dispersion:
         clip_v = math.inf if clip is None else _num(f"{f}.clip", clip)
         if clip_v <= 0:
             raise ValueError(f"{f}.clip: must be > 0 sigmas, got {clip_v}")
-        mean_default = 1.0 if name == "command_scale" else 0.0
+        mean_default = 1.0 if name == "command_scale" or name.endswith("_scale") \
+            or name.startswith("coeff_scale") else 0.0
         return Dispersion(name, "normal", mean=_num(f"{f}.mean", spec.get("mean", mean_default)) * scale,
                           sigma=sigma * scale, clip_sigma=clip_v)
     lo = _num(f"{f}.min", spec.get("min"))
@@ -148,6 +175,19 @@ def _parse_dispersion(name: str, spec: Any, si_unit: str | None) -> Dispersion:
     if not lo < hi:
         raise ValueError(f"{f}: min must be < max, got min={lo} >= max={hi}")
     return Dispersion(name, "uniform", lo=lo * scale, hi=hi * scale)
+
+
+#: A normal draw's reach without ``clip``: |z| <= this (Dispersion.transform's eps for 10^7 runs).
+_NORMAL_REACH_SIGMAS = 8.5
+
+
+def _check_positive(d: Dispersion) -> Dispersion:
+    """Mass and inertia factors must stay > 0 over every value the distribution can draw."""
+    lowest = d.lo if d.dist == "uniform" else d.mean - d.sigma * min(d.clip_sigma, _NORMAL_REACH_SIGMAS)
+    if lowest <= 0:
+        raise ValueError(f"dispersions.{d.name}: a mass or inertia factor must stay > 0, but this distribution "
+                         f"reaches {lowest:.3g} (give min > 0, or a smaller sigma or a clip in sigmas)")
+    return d
 
 
 @dataclass
@@ -192,17 +232,27 @@ class CampaignConfig:
         """Number of batches: ceil(runs / batch_size)."""
         return -(-self.runs // self.batch_size)
 
-    def validate_names(self, state_names: Sequence[str], input_names: Sequence[str]) -> None:
-        """Every dispersion must name a state, an input or a special quantity."""
-        known = set(state_names) | set(input_names) | set(SPECIAL_DISPERSIONS)
+    def validate_names(self, state_names: Sequence[str], input_names: Sequence[str],
+                       load_names: Sequence[str] = (), accepts_vehicle: bool = False) -> None:
+        """Every dispersion must name a state, an input, a special quantity or (dynamics that
+        take a vehicle, with loads ``load_names``) a vehicle dispersion."""
+        known = set(state_names) | set(input_names) | set(SPECIAL_DISPERSIONS) | set(VEHICLE_DISPERSIONS)
+        vehicle = [f"{n}" for n in VEHICLE_DISPERSIONS] + [f"{p}<load>" for p in VEHICLE_LOAD_PREFIXES]
         for d in self.dispersions:
             if d.name.lower() in MASS_PROPERTY_NAMES:
-                raise ValueError(f"dispersions.{d.name}: mass properties are not inputs of the model; "
-                                 f"disperse states ({', '.join(state_names)}), fins or "
-                                 f"{', '.join(SPECIAL_DISPERSIONS)}")
-            if d.name not in known:
+                raise ValueError(f"dispersions.{d.name}: mass properties are dispersed as {vehicle}")
+            if d.name.startswith(VEHICLE_LOAD_PREFIXES):
+                load = d.name.split(":", 1)[1]
+                if accepts_vehicle and load not in load_names:
+                    raise ValueError(f"dispersions.{d.name}: unknown load {load!r} (allowed: {list(load_names)})")
+            elif d.name not in known:
                 raise ValueError(f"dispersions.{d.name}: unknown quantity (allowed: states "
-                                 f"{list(state_names)}, inputs {list(input_names)}, {list(SPECIAL_DISPERSIONS)})")
+                                 f"{list(state_names)}, inputs {list(input_names)}, {list(SPECIAL_DISPERSIONS)}, "
+                                 f"vehicle {vehicle})")
+            if is_vehicle_dispersion(d.name) and not accepts_vehicle:
+                raise ValueError(f"dispersions.{d.name}: the model takes no vehicle dispersion (the paper's "
+                                 f"form learns the rates themselves, with the nominal mass properties "
+                                 f"inside); fly the envelope model (model: envelope) or dynamics: reference")
 
 
 #: The top-level fields of a campaign file (util/validate.py: one validator for every config).
@@ -264,6 +314,8 @@ def load_campaign_config(source: str | Path | Mapping[str, Any],
     cfg = check_fields(FIELDS, raw)
     units = dict(units or {})
     units.update({"fin_bias": "rad", "common_fin_bias": "rad", "command_delay": "s", "command_scale": ""})
+    units.update(VEHICLE_DISPERSIONS)
+    units.update({str(k): "" for k in (cfg["dispersions"] or {}) if str(k).startswith(VEHICLE_LOAD_PREFIXES)})
     runs = cfg["runs"]
     ref = cfg["reference_check"] or {}
     if set(ref) - {"runs"}:
@@ -274,7 +326,8 @@ def load_campaign_config(source: str | Path | Mapping[str, Any],
         model=str(cfg["model"]), dynamics=cfg["dynamics"], runs=runs, seed=cfg["seed"],
         sampling=cfg["sampling"], step_rate_hz=cfg["step_rate_hz"], decimation=cfg["decimation"],
         maneuver=dict(cfg["maneuver"]),
-        dispersions=[_parse_dispersion(str(k), v, units.get(str(k))) for k, v in disp.items()],
+        dispersions=[_check_positive(d) if d.name in _POSITIVE else d
+                     for d in (_parse_dispersion(str(k), v, units.get(str(k))) for k, v in disp.items())],
         reference_runs=int(ref_runs), output=cfg["output"], envelope_rtol=cfg["envelope_rtol"],
         batch_size=cfg["batch_size"], keep_traces=cfg["keep_traces"], executor=_executor(cfg["executor"] or {}),
         air=_air(cfg["air"] or {}))

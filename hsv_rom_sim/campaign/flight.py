@@ -15,13 +15,15 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from ..plants.flow import VehicleDispersion
 from ..sim.actuator import IDEAL_ACTUATOR, FinActuator
 from ..sim.envelope import Envelope, make_envelope
-from ..sim.integrators import step_batch
+from ..sim.integrators import step_batch, vehicle_rates
 from ..sim.maneuvers import schedule_from_config
 from ..util.threads import single_blas_thread
 
-__all__ = ["FlightBatch", "fly_batch", "envelope_for", "initial_conditions", "Commands", "flight_plan"]
+__all__ = ["FlightBatch", "fly_batch", "envelope_for", "initial_conditions", "Commands", "flight_plan",
+           "vehicle_of", "campaign_rates"]
 
 
 @dataclass
@@ -122,6 +124,37 @@ def initial_conditions(dyn: Any, samples: Mapping[str, np.ndarray], n_runs: int)
     delay = samples.get("command_delay", np.zeros(n_runs))
     scale = samples.get("command_scale", np.ones(n_runs))
     return x0, u0, X0, bias, delay, scale
+
+
+def vehicle_of(dyn: Any, samples: Mapping[str, np.ndarray], n_runs: int) -> VehicleDispersion | None:
+    """The dispersed vehicles of R runs (one per run) from their samples (R,) per quantity
+    (campaign/config.py's vehicle names), or None when no vehicle quantity is dispersed.
+    Factors multiply (``inertia_scale`` x ``iyy_scale``; ``coeff_scale`` x ``coeff_scale:M``)."""
+    from .config import is_vehicle_dispersion
+    if not any(is_vehicle_dispersion(k) for k in samples):
+        return None
+    one = np.ones(n_runs)
+    inertia = np.ones((n_runs, 3)) * samples.get("inertia_scale", one)[:, None]
+    cg = np.zeros((n_runs, 3))
+    for j, axis in enumerate("xyz"):
+        inertia[:, j] *= samples.get(f"i{axis}{axis}_scale", one)
+        cg[:, j] = samples.get(f"cg_{axis}", 0.0)
+    loads = tuple(getattr(dyn, "load_names", ()))
+    scale = np.ones((n_runs, len(loads))) * samples.get("coeff_scale", one)[:, None]
+    bias = np.zeros((n_runs, len(loads)))
+    for name, vals in samples.items():
+        if name.startswith("coeff_scale:"):
+            scale[:, loads.index(name.split(":", 1)[1])] *= vals
+        elif name.startswith("coeff_bias:"):
+            bias[:, loads.index(name.split(":", 1)[1])] += vals
+    coeffs = any(k.startswith(("coeff_scale", "coeff_bias")) for k in samples)
+    return VehicleDispersion(samples.get("mass_scale", one), inertia, cg, scale if coeffs else (),
+                             bias if coeffs else ())
+
+
+def campaign_rates(dyn: Any, samples: Mapping[str, np.ndarray], n_runs: int) -> Callable[..., np.ndarray]:
+    """``dyn.rates`` of R runs with their dispersed vehicles bound (itself when none is dispersed)."""
+    return vehicle_rates(dyn, dyn.rates, vehicle_of(dyn, samples, n_runs), n_runs)
 
 
 @dataclass

@@ -23,9 +23,9 @@ from typing import Any, Callable, Iterator, Mapping
 import numpy as np
 
 from ..sampling.lhs import unit_latin_hypercube
-from .batches import BatchContext, BatchFailed, BatchResult, campaign_air, run_batch
+from .batches import BatchContext, BatchFailed, BatchResult, campaign_air, run_batch, run_seeds
 from .config import CampaignConfig
-from .flight import FlightBatch, envelope_for, flight_plan, fly_batch, initial_conditions
+from .flight import FlightBatch, campaign_rates, envelope_for, flight_plan, fly_batch, initial_conditions
 from .result import CampaignResult, Collector
 from .store import PartWriter, meta_of
 
@@ -171,7 +171,11 @@ def run_campaign(cfg: CampaignConfig, dyn: Any, reference_dyn: Any = None, progr
     Raises :class:`CampaignError` (a batch failed) or :class:`CampaignInterrupted` (Ctrl-C); the
     parts already written stay readable (``store.load_campaign``).
     """
-    cfg.validate_names(dyn.state_names, dyn.input_names)
+    from ..sim.integrators import accepts_vehicle
+    cfg.validate_names(dyn.state_names, dyn.input_names, tuple(getattr(dyn, "load_names", ())), accepts_vehicle(dyn))
+    if reference_dyn is not None and cfg.reference_runs > 0:
+        cfg.validate_names(reference_dyn.state_names, reference_dyn.input_names,
+                           tuple(getattr(reference_dyn, "load_names", ())), accepts_vehicle(reference_dyn))
     samples = draw_dispersions(cfg, tuple(dyn.input_names))
     x0, u0 = (np.asarray(a, dtype=float) for a in dyn.trim)
     ref_rows = reference_rows(cfg) if reference_dyn is not None else np.zeros(0, dtype=np.int64)
@@ -235,11 +239,13 @@ def _stopped(exc: BaseException, cfg: CampaignConfig, col: Collector, writer: Pa
 
 def _reference_check(cfg: CampaignConfig, dyn: Any, reference_dyn: Any, samples: dict[str, np.ndarray],
                      rows: np.ndarray, res: CampaignResult) -> dict[str, Any]:
-    """Fly ``rows`` on the reference dynamics (same initial conditions and commands) and compare
-    with their kept ROM traces by eq. 16."""
-    X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, {k: v[rows] for k, v in samples.items()}, rows.size)
-    ref = fly_batch(reference_dyn.rates, X0, F0, commands, n_steps, dt, cfg.decimation,
-                    envelope_for(reference_dyn, cfg.envelope_rtol))
+    """Fly ``rows`` on the reference dynamics (same initial conditions, commands, air from the
+    runs' seeds and dispersed vehicles) and compare with their kept ROM traces by eq. 16."""
+    sub = {k: v[rows] for k, v in samples.items()}
+    X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, sub, rows.size)
+    air = campaign_air(cfg, reference_dyn, dt, run_seeds(cfg.seed, rows))
+    ref = fly_batch(campaign_rates(reference_dyn, sub, rows.size), X0, F0, commands, n_steps, dt, cfg.decimation,
+                    envelope_for(reference_dyn, cfg.envelope_rtol), air=air)
     x_rom = res.trace_x[:, np.searchsorted(res.trace_rows, rows)]
     floor = _state_floor(dyn)
     err = trace_errors(ref.x, x_rom, floor)

@@ -80,11 +80,11 @@ class ChainPhysics(FlowPhysics):
                          vehicle: VehicleDispersion | None = None) -> np.ndarray:
         """Rates (N, 2n) of eq. 14 with the spring forces L (N, n)."""
         n = self.n
-        m = self.mass_kg
+        m: Any = self.mass_kg
         if vehicle is not None:
-            if vehicle.inertia_scale != (1.0, 1.0, 1.0) or vehicle.cg_offset_m != (0.0, 0.0, 0.0):
+            if np.any(vehicle.inertia_scale != 1.0) or vehicle.has_cg_offset:
                 raise ValueError("vehicle: the chain takes mass_scale only (no inertia, no CG)")
-            m = m * vehicle.mass_scale
+            m = m * vehicle.mass_scale        # a number, or (N,) one per row
         _, de = self.elongations(X)
         t = np.array(L, dtype=np.result_type(L, X, float))   # tension of each link (N, n)
         de *= self.damping
@@ -95,7 +95,9 @@ class ChainPhysics(FlowPhysics):
         np.negative(t, out=acc)
         acc[:, :-1] += t[:, 1:]
         acc[:, -1] += U[:, 0]
-        if m != 1.0:                                 # (x 1.0 is exact: skip the pass)
+        if np.ndim(m):                               # one mass scale per row
+            acc *= (1.0 / np.asarray(m))[:, None]
+        elif m != 1.0:                               # (x 1.0 is exact: skip the pass)
             acc *= 1.0 / m
         return out
 

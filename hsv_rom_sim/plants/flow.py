@@ -78,38 +78,85 @@ def wind_body(euler: np.ndarray, wind_ned: np.ndarray) -> np.ndarray:
     return np.stack([ub, vb, wb], axis=1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class VehicleDispersion:
-    """A dispersed vehicle: ``mass_scale`` [-], ``inertia_scale`` (3,) on Ixx, Iyy, Izz [-],
-    ``cg_offset_m`` (3,) body-axis shift of the CG from the reference point of the loads [m],
-    ``coeff_scale`` / ``coeff_bias`` (q,) per load (empty: 1 and 0; bias in coefficient units,
-    i.e. times ``load_scale``)."""
+    """A dispersed vehicle: ``mass_scale`` [-], ``inertia_scale`` on Ixx, Iyy, Izz [-],
+    ``cg_offset_m`` body-axis shift of the CG from the reference point of the loads [m],
+    ``coeff_scale`` / ``coeff_bias`` per load (empty: 1 and 0; bias in coefficient units, i.e.
+    times ``load_scale``).
 
-    mass_scale: float = 1.0
-    inertia_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    cg_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    coeff_scale: tuple[float, ...] = ()
-    coeff_bias: tuple[float, ...] = ()
+    One vehicle: ``mass_scale`` a number, the others (3,), (3,) and (q,). A batch of N runs
+    (row i of X is run i): any field may carry a leading run axis instead, ``mass_scale`` (N,),
+    ``inertia_scale`` / ``cg_offset_m`` (N, 3), ``coeff_*`` (N, q); every batched field has the
+    same N (:attr:`n_runs`), and :meth:`rows` selects runs. Stored as read-only float arrays.
+    """
+
+    mass_scale: Any = 1.0
+    inertia_scale: Any = (1.0, 1.0, 1.0)
+    cg_offset_m: Any = (0.0, 0.0, 0.0)
+    coeff_scale: Any = ()
+    coeff_bias: Any = ()
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.mass_scale) and self.mass_scale > 0):
-            raise ValueError(f"vehicle.mass_scale: must be > 0, got {self.mass_scale!r}")
-        for name in ("inertia_scale", "cg_offset_m"):
-            v = tuple(float(a) for a in getattr(self, name))
-            if len(v) != 3 or not all(np.isfinite(v)):
-                raise ValueError(f"vehicle.{name}: expected 3 finite numbers, got {v}")
-            object.__setattr__(self, name, v)
-        if any(a <= 0 for a in self.inertia_scale):
-            raise ValueError(f"vehicle.inertia_scale: must be > 0, got {self.inertia_scale}")
-        for name in ("coeff_scale", "coeff_bias"):
-            v = tuple(float(a) for a in getattr(self, name))
-            if not all(np.isfinite(v)):
-                raise ValueError(f"vehicle.{name}: must be finite, got {v}")
-            object.__setattr__(self, name, v)
+        runs: set[int] = set()
+        for name, ndim, width in (("mass_scale", 0, None), ("inertia_scale", 1, 3), ("cg_offset_m", 1, 3),
+                                  ("coeff_scale", 1, None), ("coeff_bias", 1, None)):
+            try:
+                a = np.array(getattr(self, name), dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"vehicle.{name}: expected numbers, got {getattr(self, name)!r}") from None
+            if a.ndim not in (ndim, ndim + 1) or (width is not None and a.shape[-1:] != (width,)):
+                one = "a number" if ndim == 0 else f"({width if width else 'q'},)"
+                raise ValueError(f"vehicle.{name}: expected {one} or one per run (N, ...), got shape {a.shape}")
+            if a.size and not np.all(np.isfinite(a)):
+                raise ValueError(f"vehicle.{name}: must be finite, got {a.tolist()}")
+            if name in ("mass_scale", "inertia_scale") and np.any(a <= 0):
+                raise ValueError(f"vehicle.{name}: must be > 0, got {a.tolist()}")
+            if a.ndim == ndim + 1 and a.size:
+                runs.add(a.shape[0])
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if len(runs) > 1:
+            raise ValueError(f"vehicle: the per-run fields have different numbers of runs {sorted(runs)}")
+        k, b = self.coeff_scale, self.coeff_bias
+        if k.size and b.size and k.shape[-1] != b.shape[-1]:
+            raise ValueError(f"vehicle.coeff_scale/coeff_bias: {k.shape[-1]} and {b.shape[-1]} loads")
+
+    @property
+    def n_runs(self) -> int | None:
+        """N when a field has a run axis, else None (one vehicle for every row)."""
+        for name, ndim in (("mass_scale", 0), ("inertia_scale", 1), ("cg_offset_m", 1),
+                           ("coeff_scale", 1), ("coeff_bias", 1)):
+            a = getattr(self, name)
+            if a.ndim == ndim + 1 and a.size:
+                return int(a.shape[0])
+        return None
+
+    def rows(self, idx: Any) -> VehicleDispersion:
+        """The vehicles of runs ``idx`` (a slice or indexes) of a batch; one vehicle is itself."""
+        if self.n_runs is None:
+            return self
+
+        def pick(a: np.ndarray, ndim: int) -> np.ndarray:
+            return a[idx] if a.ndim == ndim + 1 and a.size else a
+        return VehicleDispersion(pick(self.mass_scale, 0), pick(self.inertia_scale, 1),
+                                 pick(self.cg_offset_m, 1), pick(self.coeff_scale, 1),
+                                 pick(self.coeff_bias, 1))
 
     @property
     def has_coefficients(self) -> bool:
-        return bool(self.coeff_scale) or bool(self.coeff_bias)
+        return bool(self.coeff_scale.size or self.coeff_bias.size)
+
+    @property
+    def has_cg_offset(self) -> bool:
+        return bool(np.any(self.cg_offset_m != 0))
+
+    @property
+    def is_nominal(self) -> bool:
+        """Every factor 1 and every offset and bias 0 (the nominal vehicle's numbers)."""
+        return bool(np.all(self.mass_scale == 1) and np.all(self.inertia_scale == 1)
+                    and not self.has_cg_offset and np.all(self.coeff_scale == 1)
+                    and np.all(self.coeff_bias == 0))
 
 
 class FlowPhysics(ABC):
@@ -174,11 +221,12 @@ class FlowPhysics(ABC):
         if vehicle is None or not vehicle.has_coefficients:
             return L
         q = len(self.load_names)
-        k = np.asarray(vehicle.coeff_scale or (1.0,) * q)
-        b = np.asarray(vehicle.coeff_bias or (0.0,) * q)
-        if k.shape != (q,) or b.shape != (q,):
-            raise ValueError(f"vehicle.coeff_scale/coeff_bias: expected {q} values (loads "
-                             f"{list(self.load_names)}), got {k.size} and {b.size}")
+        k = vehicle.coeff_scale if vehicle.coeff_scale.size else np.ones(q)
+        b = vehicle.coeff_bias if vehicle.coeff_bias.size else np.zeros(q)
+        for name, a in (("coeff_scale", k), ("coeff_bias", b)):
+            if a.shape[-1] != q or a.ndim == 2 and a.shape[0] != L.shape[0]:
+                raise ValueError(f"vehicle.{name}: expected ({q},) or ({L.shape[0]}, {q}) (loads "
+                                 f"{list(self.load_names)}), got {a.shape}")
         La = self.to_frame(L, W)
         return self.from_frame(La * k + b * self.load_scale(W), W)
 

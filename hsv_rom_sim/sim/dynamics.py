@@ -104,10 +104,26 @@ class PlantDynamics:
         from ..plants.flow import LoadsPlant
         return isinstance(self.plant, LoadsPlant) and self.plant.flow_physics().takes_air
 
-    def rates(self, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None) -> np.ndarray:
+    @property
+    def accepts_vehicle(self) -> bool:
+        """A plant of the loads contract takes a dispersed vehicle (plants/flow.py)."""
+        from ..plants.flow import LoadsPlant
+        return isinstance(self.plant, LoadsPlant)
+
+    @property
+    def load_names(self) -> tuple[str, ...]:
+        """The loads of the plant's loads contract (coefficient dispersions name them), or ()."""
+        return tuple(self.plant.flow_physics().load_names) if self.accepts_vehicle else ()  # type: ignore[attr-defined]
+
+    def rates(self, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
+              vehicle: Any = None) -> np.ndarray:
+        X, U = np.atleast_2d(X), np.atleast_2d(U)
+        if vehicle is not None:
+            return self.plant.f(X, U, air=None if air is None else np.atleast_2d(air),  # type: ignore[call-arg]
+                                vehicle=vehicle)
         if air is None:
-            return self.plant.f(np.atleast_2d(X), np.atleast_2d(U))
-        return self.plant.f(np.atleast_2d(X), np.atleast_2d(U), air=np.atleast_2d(air))  # type: ignore[call-arg]
+            return self.plant.f(X, U)
+        return self.plant.f(X, U, air=np.atleast_2d(air))  # type: ignore[call-arg]
 
     def rate(self, x: np.ndarray, u: np.ndarray, air: np.ndarray | None = None) -> np.ndarray:
         if air is None:
@@ -149,6 +165,12 @@ class RomDynamics:
         self.form = str(getattr(model, "form", "paper"))
         physics = getattr(model, "physics", None)
         self.accepts_air = self.form == "envelope" and bool(getattr(physics, "takes_air", False))
+        #: an envelope-form model takes a dispersed vehicle (mass, inertia, CG, coefficients) in
+        #: its exact part: ``rates(X, U, air=..., vehicle=VehicleDispersion)``
+        self.accepts_vehicle = self.form == "envelope" and physics is not None
+        #: the loads the model learns (coefficient dispersions name them); () for the paper form
+        self.load_names: tuple[str, ...] = tuple(physics.load_names) if physics is not None and \
+            self.accepts_vehicle else ()
         #: an envelope-form model's guard in flow variables: (flow(X, U), flow names, flow box,
         #: state/input box, flow_point(x, u)) for sim.envelope.make_envelope; None for the paper form
         self.flow_guard: tuple[Any, ...] | None = None

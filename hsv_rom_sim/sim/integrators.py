@@ -24,13 +24,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..plants.flow import VehicleDispersion
 from .actuator import IDEAL_ACTUATOR, FinActuator
 from .air import AirSource, AirSpec
 from .envelope import Envelope
 
 __all__ = ["rk4_step", "rk4_step_batch", "step_batch", "StepStatus", "FixedStepSim", "Trajectory",
            "simulate_rk4", "simulate_rk4_batch", "integrate_rk45", "step_params", "compiled_rate",
-           "accepts_air", "check_air", "check_air_spec"]
+           "accepts_air", "check_air", "check_air_spec", "accepts_vehicle", "vehicle_rates"]
 
 RateFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -63,6 +64,32 @@ def check_air_spec(dyn: Any, spec: AirSpec) -> None:
         raise ValueError(f"turbulence, gusts, wind_ned_mps: the dynamics ({form}) take no air: their "
                          f"inputs are the states themselves (the paper's form); fly the envelope model "
                          f"(its flow variables see the air-relative motion) or plant:=reference")
+
+
+def accepts_vehicle(dyn: Any) -> bool:
+    """Whether the dynamics take a dispersed vehicle (plants/flow.py VehicleDispersion) in their
+    rates, ``rates(X, U, air=..., vehicle=...)``; they say so with ``accepts_vehicle = True``."""
+    return bool(getattr(dyn, "accepts_vehicle", False))
+
+
+def vehicle_rates(dyn: Any, rates: RateFn, vehicle: VehicleDispersion | None, n_runs: int) -> RateFn:
+    """``rates`` of N = ``n_runs`` runs flown with ``vehicle`` (one vehicle, or one per run):
+    ``rates`` itself for None (today's step, bit for bit); a ValueError naming the fields when
+    the dynamics cannot take a vehicle or the runs do not match."""
+    if vehicle is None:
+        return rates
+    if not accepts_vehicle(dyn):
+        form = getattr(dyn, "form", None) or type(dyn).__name__
+        raise ValueError(f"vehicle (mass, inertia, CG, coefficient dispersions): the dynamics ({form}) "
+                         f"have no exact rigid-body part to take them (the paper's form learns the rates "
+                         f"themselves); fly the envelope model or the reference plant")
+    if vehicle.n_runs not in (None, n_runs):
+        raise ValueError(f"vehicle: {vehicle.n_runs} dispersed vehicles for {n_runs} runs")
+    v = vehicle
+
+    def rates_of_vehicle(X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None) -> np.ndarray:
+        return rates(X, U, air=air, vehicle=v)  # type: ignore[call-arg]
+    return rates_of_vehicle
 
 
 def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: int, m: int) -> Any:
@@ -401,17 +428,19 @@ def simulate_rk4(dyn: Any, x0: np.ndarray, schedule: Any, dt: float, t_final: fl
 def simulate_rk4_batch(dyn: Any, X0: np.ndarray, schedule: Any, dt: float,
                        t_final: float | None = None, n_steps: int | None = None,
                        fins0: np.ndarray | None = None, actuator: FinActuator = IDEAL_ACTUATOR,
-                       envelope: Envelope | None = None, air: AirSource | None = None) -> Trajectory:
+                       envelope: Envelope | None = None, air: AirSource | None = None,
+                       vehicle: VehicleDispersion | None = None) -> Trajectory:
     """Fixed-step runs of N trajectories at once (same convention as :func:`simulate_rk4`).
-    ``air``: an :class:`AirSource` of N runs (one seed per row), or None.
+    ``air``: an :class:`AirSource` of N runs (one seed per row), or None; ``vehicle``: a
+    dispersed vehicle (plants/flow.py: one for all runs or one per run), or None (nominal).
 
     X0 (N, n); fins0 (m,) or (N, m); ``schedule`` callable u(t) -> (m,)/(K, m), or commands
     (K, m) or (K, N, m). Returns t (K+1,), x (K+1, N, n), fins (K+1, N, m); with an envelope,
     ``info['inside']`` (K+1, N) marks states inside it (no policy is applied in batch runs).
     """
-    rates = _rate_of(dyn, batched=True)
     X0 = np.atleast_2d(np.asarray(X0, dtype=float))
     N, n = X0.shape
+    rates = vehicle_rates(dyn, _rate_of(dyn, batched=True), vehicle, N)
     if fins0 is None:
         fins0 = _trim_fins(dyn)
         if fins0 is None:

@@ -16,4 +16,6 @@ USER_UNITS: dict[str, tuple[str, float]] = {
     "deg/s": ("rad/s", DEG),
     "deg/s^2": ("rad/s^2", DEG),
     "km": ("m", 1000.0),
+    "cm": ("m", 0.01),
+    "mm": ("m", 0.001),
 }

@@ -137,6 +137,36 @@ def test_ic3x_vehicle_dispersion(ic3x: IC3XPlant) -> None:
         VehicleDispersion(mass_scale=0.0)
 
 
+def test_ic3x_vehicle_per_row_equals_each_row_s_own_vehicle(ic3x: IC3XPlant) -> None:
+    """A batch of N runs with N vehicles (a leading run axis) gives row i the rates of row i
+    flown alone with vehicle i (to rounding: the plant's panel sums are vectorised over rows)."""
+    X, U = _points(ic3x, n=6, seed=4)
+    rng = np.random.default_rng(2)
+    v = VehicleDispersion(mass_scale=1 + 0.05 * rng.standard_normal(6),
+                          inertia_scale=1 + 0.05 * rng.standard_normal((6, 3)),
+                          cg_offset_m=0.02 * rng.standard_normal((6, 3)),
+                          coeff_scale=1 + 0.05 * rng.standard_normal((6, 8)),
+                          coeff_bias=1e-4 * rng.standard_normal((6, 8)))
+    assert v.n_runs == 6 and v.rows(slice(2, 4)).n_runs == 2
+    f = ic3x.f(X, U, vehicle=v)
+    for i in range(6):
+        vi = VehicleDispersion(float(v.mass_scale[i]), v.inertia_scale[i], v.cg_offset_m[i], v.coeff_scale[i],
+                               v.coeff_bias[i])
+        np.testing.assert_allclose(ic3x.f(X[i:i + 1], U[i:i + 1], vehicle=vi)[0], f[i], rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"mass_scale": -1.0}, "mass_scale"), ({"mass_scale": [1.0, 0.0]}, "mass_scale"),
+    ({"inertia_scale": (1.0, 1.0)}, "inertia_scale"), ({"cg_offset_m": [[0.0, 0.0, np.nan]]}, "cg_offset_m"),
+    ({"mass_scale": [1.0, 1.1], "cg_offset_m": np.zeros((3, 3))}, "different numbers of runs"),
+    ({"coeff_scale": (1.0,) * 8, "coeff_bias": (0.0,) * 7}, "coeff_scale/coeff_bias"),
+    ({"mass_scale": "heavy"}, "mass_scale"),
+])
+def test_bad_vehicle_dispersion_names_the_field(kw: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        VehicleDispersion(**kw)
+
+
 def test_physics_spec_rebuilds_bit_for_bit(ic3x: IC3XPlant) -> None:
     X, U = _points(ic3x, n=8, seed=10)
     ph = ic3x.flow_physics()

@@ -130,6 +130,30 @@ def test_vehicle_dispersion_without_retraining(model, plant) -> None:
     assert np.max(np.sqrt(np.mean((f_p - f_r) ** 2, axis=0)) / ranges) <= 1e-3
 
 
+def test_compiled_rates_take_one_vehicle_per_row(model) -> None:
+    """The compiled batch with N dispersed vehicles equals the numpy model to rounding, each row
+    equals that row alone bit for bit, and the nominal vehicle is today's arithmetic exactly."""
+    from hsv_rom_sim.plants.flow import VehicleDispersion
+    if model.compiled is None:
+        pytest.skip("numba not available")
+    X, U = _envelope_points(model, 64, 21)
+    rng = np.random.default_rng(5)
+    v = VehicleDispersion(mass_scale=1 + 0.05 * rng.standard_normal(64),
+                          inertia_scale=1 + 0.05 * rng.standard_normal((64, 3)),
+                          cg_offset_m=0.02 * rng.standard_normal((64, 3)),
+                          coeff_scale=1 + 0.05 * rng.standard_normal((64, 8)),
+                          coeff_bias=1e-4 * rng.standard_normal((64, 8)))
+    f_c, f_n = model.rates(X, U, vehicle=v), model.rates_numpy(X, U, vehicle=v)
+    scale = np.maximum(np.abs(f_n).max(axis=0), 1e-9)
+    assert np.max(np.abs(f_c - f_n) / scale) <= 1e-12
+    for i in (0, 17, 63):
+        np.testing.assert_array_equal(model.rates(X[i:i + 1], U[i:i + 1], vehicle=v.rows([i]))[0], f_c[i])
+    np.testing.assert_array_equal(model.rates(X, U, vehicle=VehicleDispersion()), model.rates(X, U))
+    assert not np.allclose(f_c, model.rates(X, U))
+    with pytest.raises(ValueError, match="vehicle"):
+        model.rates(X[:3], U[:3], vehicle=v)
+
+
 def _doublet(u0: np.ndarray, K: int, mix: np.ndarray, amp_deg: float, half: float) -> np.ndarray:
     t = np.arange(K) * 1e-3
     s = np.where((t >= 0.2) & (t < 0.2 + half), 1.0, 0.0) - np.where((t >= 0.2 + half) & (t < 0.2 + 2 * half), 1.0, 0.0)

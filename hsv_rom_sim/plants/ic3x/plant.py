@@ -257,7 +257,8 @@ class IC3XPlant(Plant, LoadsPlant):
         thrust = np.broadcast_to(np.asarray(thrust), (N,))
         for s in range(0, N, self.chunk_rows):
             sl = slice(s, s + self.chunk_rows)
-            out[sl] = self._rates_chunk(X[sl], U[sl], thrust[sl], None if a is None else a[sl], vehicle)
+            out[sl] = self._rates_chunk(X[sl], U[sl], thrust[sl], None if a is None else a[sl],
+                                          None if vehicle is None else vehicle.rows(sl))
         return out
 
     def _rates_chunk(self, X, U, thrust, air=None, vehicle=None):

@@ -184,12 +184,12 @@ class RigidBodyModal(FlowPhysics):
         F, Mo, Q = L[:, 0:3], L[:, 3:6], L[:, 6:8]
         m, g = self.mass, self.g
         Ixx, Iyy, Izz = self.inertia
-        if vehicle is not None:
+        if vehicle is not None:                   # one vehicle, or one per row (plants/flow.py)
             m = m * vehicle.mass_scale
-            Ixx, Iyy, Izz = self.inertia * np.asarray(vehicle.inertia_scale)
-            d = np.asarray(vehicle.cg_offset_m)
-            if np.any(d != 0):
-                Mo = Mo - np.cross(np.broadcast_to(d, F.shape), F)
+            inertia = np.asarray(self.inertia) * vehicle.inertia_scale
+            Ixx, Iyy, Izz = inertia[..., 0], inertia[..., 1], inertia[..., 2]
+            if vehicle.has_cg_offset:
+                Mo = Mo - np.cross(np.broadcast_to(vehicle.cg_offset_m, F.shape), F)
         u, v, w, p, q, r = (X[:, i] for i in range(6))
         eta, etad = X[:, 12:14], X[:, 14:16]
         sa, ca = np.sin(X[:, 9:12]), np.cos(X[:, 9:12])

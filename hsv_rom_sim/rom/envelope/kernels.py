@@ -19,6 +19,12 @@ plants/ic3x/rigid.py's ``air_relative``; step 5 the inertial ones. All zero (the
 record, never written): the still-air arithmetic exactly. The fixed step gives a run in moving
 air its own copy of the record (``with_air``), so the model's record never holds a stale gust.
 
+**Vehicle** (plants/flow.py's VehicleDispersion, packed by :func:`vehicle_rows` as (23,) rows:
+mass scale, Ixx/Iyy/Izz scales, CG offset (3,) [m], coefficient scales (8,), biases (8,)): the
+coefficients become k C + b before step 4, the moments are moved to the CG (M - d x F) and the
+mass and inertias scaled in step 5, as rigid.py's ``rates_thrust`` and ``disperse_loads``. An
+empty row (the record's ``veh``, and a batch without a dispersion) is the nominal arithmetic.
+
 The numpy model (model.py) computes the same quantities through ``alpha, beta`` and agrees with
 this to rounding (a test, 1e-12 relative).
 """
@@ -35,15 +41,18 @@ from numba.extending import overload
 from ...util.jit import kernel_cache
 from ..kernels import monomial_runs, rate_into
 
-__all__ = ["EnvRate", "env_rate", "rate_point", "rates_batch", "with_air"]
+__all__ = ["EnvRate", "env_rate", "rate_point", "rates_batch", "with_air", "vehicle_rows", "VEHICLE_WIDTH"]
+
+#: The width of a packed vehicle row (:func:`vehicle_rows`).
+VEHICLE_WIDTH = 23
 
 #: prm (12,): m, Ixx, Iyy, Izz, g, thrust, omega, zeta, M_gen, h0, S_ref, l_ref; lay (3, 4) the
 #: atmosphere layers; hmix (4, 4) the fin mix; center, inv_hw (15,) the polynomial-input map;
 #: runs0/runs1 (E, 2) feature plans (source feature, variable: rom/kernels.monomial_runs expanded),
 #: C0/C1 (k, E) coefficients (row-major), o0/o1 (k,) the loads each class fills; feat, z, cl
-#: work buffers.
+#: work buffers; air (9,) the air of the step; veh (0,) the nominal vehicle (or a packed row).
 EnvRate = namedtuple("EnvRate", ["prm", "lay", "hmix", "center", "inv_hw", "runs0", "C0", "o0",
-                                 "runs1", "C1", "o1", "feat", "z", "cl", "air"])
+                                 "runs1", "C1", "o1", "feat", "z", "cl", "air", "veh"])
 
 
 def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndarray,
@@ -68,7 +77,7 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
     return EnvRate(c(prm, dtype=float), c(lay, dtype=float), c(hmix, dtype=float),
                    c(center, dtype=float), c(inv_hw, dtype=float), parts[0][0], parts[0][1],
                    parts[0][2], parts[1][0], parts[1][1], parts[1][2], np.empty(nfeat),
-                   np.empty(center.size), np.empty(8), np.zeros(9))
+                   np.empty(center.size), np.empty(8), np.zeros(9), np.zeros(0))
 
 
 with kernel_cache():
@@ -111,10 +120,10 @@ with kernel_cache():
 
     @njit(cache=True)
     def _env_rate_into(rec, x, u, out):  # pragma: no cover - compiled
-        _env_rate_buf(rec, x, u, rec.air, out, rec.feat, rec.z, rec.cl)
+        _env_rate_buf(rec, x, u, rec.air, rec.veh, out, rec.feat, rec.z, rec.cl)
 
     @njit(cache=True, parallel=True)
-    def _env_rates_batch(rec, X, U, A, out, nch):  # pragma: no cover - compiled
+    def _env_rates_batch(rec, X, U, A, V, out, nch):  # pragma: no cover - compiled
         # row by row, the single-point arithmetic (a batch equals its rows flown alone, bit for
         # bit), in nch contiguous chunks of rows across numba's threads, each with its own buffers
         N = X.shape[0]
@@ -123,10 +132,11 @@ with kernel_cache():
             z = np.empty(rec.z.size)
             cl = np.empty(rec.cl.size)
             for i in range(c * N // nch, (c + 1) * N // nch):
-                _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], out[i], feat, z, cl)
+                _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
+                              out[i], feat, z, cl)
 
     @njit(cache=True)
-    def _env_rate_buf(rec, x, u, air, out, feat, z, cl):  # pragma: no cover - compiled
+    def _env_rate_buf(rec, x, u, air, veh, out, feat, z, cl):  # pragma: no cover - compiled
         prm = rec.prm
         lay = rec.lay
         c = rec.center
@@ -206,6 +216,14 @@ with kernel_cache():
         _dot(rec.C0, feat, cl, rec.o0)
         _features(z, rec.runs1, feat)
         _dot(rec.C1, feat, cl, rec.o1)
+        dispersed = veh.size > 0
+        if dispersed:                    # coefficient scales and biases (learning frame)
+            for i in range(8):
+                cl[i] = cl[i] * veh[7 + i] + veh[15 + i]
+            m = m * veh[0]
+            Ixx = Ixx * veh[1]
+            Iyy = Iyy * veh[2]
+            Izz = Izz * veh[3]
         vw = np.sqrt(va * va + wa * wa)
         ca = wa / vw
         sa = va / vw
@@ -225,6 +243,13 @@ with kernel_cache():
         N_ = cl[5] * sM
         Q1 = cl[6] * sM
         Q2 = cl[7] * sM
+        if dispersed:                    # moments about the shifted CG: M - d x F
+            dx = veh[4]
+            dy = veh[5]
+            dz = veh[6]
+            L_ = L_ - (dy * Z_ - dz * Y_)
+            M_ = M_ - (dz * X_ - dx * Z_)
+            N_ = N_ - (dx * Y_ - dy * X_)
         out[0] = r * vv - q * ww - g * st + (X_ + thrust) / m
         gct = g * ct
         out[1] = p * ww - r * uu + gct * sf + Y_ / m
@@ -262,16 +287,37 @@ with kernel_cache():
         return out
 
 
-def rates_batch(rec: Any, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None) -> np.ndarray:
-    """x_dot (N, 16) at states X (N, 16), fins U (N, 4) and air (N, 9) or (9,) (None: still), row
-    by row in one compiled call: each row the same bits as :func:`rate_point` at that row."""
+def rates_batch(rec: Any, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
+                vehicle: np.ndarray | None = None) -> np.ndarray:
+    """x_dot (N, 16) at states X (N, 16), fins U (N, 4), air (N, 9) or (9,) (None: still) and
+    packed vehicles (N, 23) or (1, 23) (:func:`vehicle_rows`; None: nominal), row by row in one
+    compiled call: each row the same bits as :func:`rate_point` at that row."""
     X = np.ascontiguousarray(X, dtype=float)
     U = np.ascontiguousarray(U, dtype=float)
     A = np.zeros((1, 9)) if air is None else np.ascontiguousarray(np.atleast_2d(air), dtype=float)
     if A.shape[0] not in (1, X.shape[0]) or A.shape[1] != 9:
         raise ValueError(f"air: expected (9,) or ({X.shape[0]}, 9), got {A.shape}")
+    V = np.zeros((1, 0)) if vehicle is None else np.ascontiguousarray(vehicle, dtype=float)
+    if V.ndim != 2 or V.shape[0] not in (1, X.shape[0]) or V.shape[1] not in (0, VEHICLE_WIDTH):
+        raise ValueError(f"vehicle: expected packed rows ({X.shape[0]} or 1, {VEHICLE_WIDTH}), got {V.shape}")
     out = np.empty(X.shape)
-    _env_rates_batch(rec, X, U, A, out, max(1, min(X.shape[0], 4 * numba.get_num_threads())))
+    _env_rates_batch(rec, X, U, A, V, out, max(1, min(X.shape[0], 4 * numba.get_num_threads())))
+    return out
+
+
+def vehicle_rows(vehicle: Any, n_loads: int = 8) -> np.ndarray:
+    """A VehicleDispersion (plants/flow.py) packed as (N, 23) rows, or (1, 23) for one vehicle:
+    mass scale, inertia scales (3,), CG offset (3,) [m], coefficient scales and biases (8,) each."""
+    R = vehicle.n_runs or 1
+    out = np.empty((R, VEHICLE_WIDTH))
+    out[:, 0] = vehicle.mass_scale
+    out[:, 1:4] = vehicle.inertia_scale
+    out[:, 4:7] = vehicle.cg_offset_m
+    for j, (a, nominal) in enumerate(((vehicle.coeff_scale, 1.0), (vehicle.coeff_bias, 0.0))):
+        if a.size and a.shape[-1] != n_loads:
+            raise ValueError(f"vehicle.{('coeff_scale', 'coeff_bias')[j]}: expected {n_loads} loads, "
+                             f"got {a.shape[-1]}")
+        out[:, 7 + 8 * j:15 + 8 * j] = a if a.size else nominal
     return out
 
 

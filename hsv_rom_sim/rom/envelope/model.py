@@ -158,16 +158,19 @@ class EnvelopeModel:
     def rates(self, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
               vehicle: VehicleDispersion | None = None, chunk: int = 4096) -> np.ndarray:
         """State rates (N, n) for X (N, n), U (N, m); optional air (N, 9) and dispersion
-        (plants/flow.py). Compiled (kernels.rates_batch: row by row, each row the same bits as
-        :meth:`rate` there) for real inputs without a dispersion, else :meth:`rates_numpy`."""
-        if (self.compiled is not None and vehicle is None and not np.iscomplexobj(X)
+        (plants/flow.py; one vehicle or one per row). Compiled (kernels.rates_batch: row by row,
+        each row the same bits as :meth:`rate` there) for real inputs, else :meth:`rates_numpy`."""
+        if (self.compiled is not None and not np.iscomplexobj(X)
                 and not np.iscomplexobj(U) and (air is None or not np.iscomplexobj(air))):
-            from .kernels import rates_batch
+            from .kernels import rates_batch, vehicle_rows
             X2, U2 = np.atleast_2d(X), np.atleast_2d(U)
             n, m = self.n_states, self.n_inputs
             if X2.ndim != 2 or X2.shape[1] != n or U2.shape != (X2.shape[0], m):
                 raise ValueError(f"model: X must be (N, {n}) and U (N, {m}), got {X2.shape} and {U2.shape}")
-            return rates_batch(self.compiled, X2, U2, air)
+            V = None if vehicle is None else vehicle_rows(vehicle, len(self.physics.load_names))
+            if V is not None and V.shape[0] not in (1, X2.shape[0]):
+                raise ValueError(f"vehicle: {V.shape[0]} runs for {X2.shape[0]} rows")
+            return rates_batch(self.compiled, X2, U2, air, V)
         return self.rates_numpy(X, U, air, vehicle, chunk)
 
     def rates_numpy(self, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
@@ -182,8 +185,8 @@ class EnvelopeModel:
         for s in range(0, X.shape[0], chunk):
             sl = slice(s, s + chunk)
             a = None if air is None else np.atleast_2d(air)[sl] if np.ndim(air) == 2 else air
-            out[sl] = self.physics.rates_from_loads(X[sl], U[sl], self.loads(X[sl], U[sl], a, vehicle),
-                                                    vehicle)
+            v = None if vehicle is None else vehicle.rows(sl)
+            out[sl] = self.physics.rates_from_loads(X[sl], U[sl], self.loads(X[sl], U[sl], a, v), v)
         return out
 
     # --- the guard in flow variables ---------------------------------------------------------------
