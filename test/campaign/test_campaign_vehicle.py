@@ -52,10 +52,11 @@ def test_a_chain_campaign_with_mass_dispersion_equals_chains_of_that_mass():
 
 def test_vehicle_campaign_rom_equals_the_plant_and_the_batches_do_not_matter(rom, ref):
     """Mass, pitch inertia, CG, pitching-moment scale and normal-force bias dispersed over 24
-    runs of a 1-deg pitch top-hat: the ROM (no retraining) against the reference plant with the
-    same vehicles on 4 runs within eq. 16 max 5 %; batches of 5 give the bits of one batch."""
+    runs of a 1-deg pitch top-hat in severe turbulence: the ROM (no retraining) against the
+    reference plant with the same vehicles and the same air on 4 runs within eq. 16 max 5 %;
+    batches of 5 give the bits of one batch."""
     kw = {"model": "envelope", "runs": 24, "seed": 5, "maneuver": PITCH, "dispersions": VEHICLE,
-          "keep_traces": 24}
+          "keep_traces": 24, "air": {"turbulence": "severe"}}
     one = run_campaign(load_campaign_config({**kw, "reference_check": {"runs": 4}}), rom, ref)
     worst = max(one.reference["max_norm_error"].values())
     assert worst <= 0.05, one.reference["max_norm_error"]
@@ -64,7 +65,7 @@ def test_vehicle_campaign_rom_equals_the_plant_and_the_batches_do_not_matter(rom
     np.testing.assert_array_equal(split.runs.final_x, one.runs.final_x)
     np.testing.assert_array_equal(split.trace_x, one.trace_x)
     nominal = run_campaign(load_campaign_config({**kw, "dispersions": {}}), rom)
-    assert np.ptp(one.runs.final_x[:, 10]) > 10 * max(np.ptp(nominal.runs.final_x[:, 10]), 1e-12)  # theta
+    assert np.ptp(one.runs.final_x[:, 10]) > 2 * np.ptp(nominal.runs.final_x[:, 10])  # theta
     v = vehicle_of(rom, one.samples, 24)
     assert v is not None and v.n_runs == 24
     np.testing.assert_array_equal(v.cg_offset_m[:, 0], one.samples["cg_x"])
