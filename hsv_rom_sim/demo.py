@@ -9,6 +9,11 @@
 4. writes ``bags/demo_<...>_longitudinal.png`` (u, w, q, theta, altitude change, eta2, eta2dot,
    fins over the manoeuvre).
 
+``-p/--sim-param NAME:=VALUE`` (repeatable) passes a sim_node parameter on (turbulence, gusts,
+wind, IMU errors: README "Disturbances and sensor errors"), checked first by
+:func:`hsv_rom_sim.sim.overrides.parse_sim_params` (an unknown name or a bad value stops the demo
+with an error naming the item); the bag, its name and the timing log are the demo's.
+
 The manoeuvre's time 0 in the summary and the plot is 0.5 s before the fins move (the paper's
 frame); sim time before that is trim. Ends by itself in well under 2 minutes.
 """
@@ -28,6 +33,9 @@ import numpy as np
 
 from .util.units import RAD2DEG
 STATES = ("u", "w", "q", "theta", "z", "eta2", "eta2dot")
+#: sim_node parameters the demo sets itself (``-p`` refuses them, with the reason).
+RESERVED_SIM_PARAMS = {n: "the demo records its bag and timings under bags/"
+                       for n in ("record", "bag_directory", "bag_name", "timing_log")}
 
 
 def _repo_file(rel: str) -> Path:
@@ -165,9 +173,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="a sim_node parameter for the run (repeatable), e.g. -p turbulence:=moderate "
                          "-p imu_gyro_noise_density:=1e-4 -p 'gusts:=[\"w,3.0,150,1.0\"]'")
     args = ap.parse_args(argv)
-    bad = [p for p in args.sim_param if ":=" not in p]
-    if bad:
-        ap.error(f"--sim-param: expected NAME:=VALUE, got {bad[0]!r}")
+    from .sim.overrides import parse_sim_params
+    try:
+        sim_params = parse_sim_params(args.sim_param, base={"record": True, "bag_directory": "bags",
+                                      "diagnostics_rate_hz": 2.0}, reserved=RESERVED_SIM_PARAMS)
+    except ValueError as exc:
+        ap.error(str(exc))
     ns = "/" + args.namespace.strip("/") if args.namespace.strip("/") else ""
     remap = ["-r", f"__ns:={ns}", "-r", "/clock:=clock"] if ns else []
     t_start = time.monotonic()
@@ -188,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
                   "--params-file", str(_repo_file("config/sim.yaml")),
                   "-p", "record:=true", "-p", f"bag_directory:={bags}", "-p", f"bag_name:={name}",
                   "-p", f"timing_log:={timing}", "-p", "diagnostics_rate_hz:=2.0",
-                  *[a for p in args.sim_param for a in ("-p", p)]], sim_log)
+                  *[a for p in sim_params for a in p.ros_args]], sim_log)
     rc_man = None
     try:
         print("demo: maneuver_node with config/maneuver_paper.yaml (the paper's 3-s, 1-deg top-hat)")
