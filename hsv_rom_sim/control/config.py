@@ -9,9 +9,11 @@ from ..util.validate import ConfigError, check_fields
 from .autopilot import AutopilotDesign
 from .closed_loop import AttitudeStep, parse_steps
 
-__all__ = ["AUTOPILOT_PARAMETERS", "AutopilotConfig", "validate_autopilot_config"]
+__all__ = ["AUTOPILOT_PARAMETERS", "AutopilotConfig", "validate_autopilot_config", "RATE_SOURCES"]
 
 _FIX = "the gains and the subscriptions are made at start-up"
+#: ``rate_source`` choices: ``source`` follows ``source`` (the attitude's message).
+RATE_SOURCES = ("source", "odometry", "imu")
 
 
 def _p(name: str, kind: Any, default: Any, description: str, **kw: Any) -> Param:
@@ -27,6 +29,10 @@ AUTOPILOT_PARAMETERS: tuple[Param, ...] = (
        hi=1000.0, unit="Hz"),
     _p("source", "str", "odometry", "the feedback: odometry (odom) or imu (imu: attitude and rates)",
        choices=("odometry", "imu")),
+    _p("rate_source", "str", "source", "where the rate feedback p, q, r comes from: source (the same "
+       "message as the attitude), odometry (odom: the truth) or imu (imu angular_velocity: with "
+       "sim_node's gyro errors, imu_gyro_*); two messages are joined on their stamps",
+       choices=RATE_SOURCES),
     _p("frame_convention", "str", "enu", "sim_node's frame_convention (enu: REP 103/105; ned)",
        choices=("enu", "ned")),
     _p("lockstep", "bool", False, "lockstep with sim_node step_on_command: one command per received "
@@ -50,11 +56,13 @@ AUTOPILOT_PARAMETERS: tuple[Param, ...] = (
 
 @dataclass(frozen=True)
 class AutopilotConfig:
-    """A validated autopilot_node configuration (SI; the fin limit converted from degrees)."""
+    """A validated autopilot_node configuration (SI; the fin limit converted from degrees);
+    ``rate_source`` resolved to odometry or imu."""
 
     model_path: str
     rate_hz: float
     source: str
+    rate_source: str
     frame_convention: str
     lockstep: bool
     sim_step_rate_hz: float
@@ -79,5 +87,7 @@ def validate_autopilot_config(raw: Mapping[str, Any]) -> AutopilotConfig:
                           f"got {v['rate_hz']:g}")
     design = AutopilotDesign(v["pitch_yaw_omega_rad_s"], v["pitch_yaw_zeta"], v["integral_pole_rad_s"],
                              v["roll_omega_rad_s"], v["roll_zeta"], math.radians(v["fin_limit_deg"]))
-    return AutopilotConfig(v["model_path"], v["rate_hz"], v["source"], v["frame_convention"], v["lockstep"],
-                           v["sim_step_rate_hz"], tuple(steps), v["duration_s"], design, max(every, 1))
+    rate_source = v["source"] if v["rate_source"] == "source" else v["rate_source"]
+    return AutopilotConfig(v["model_path"], v["rate_hz"], v["source"], rate_source, v["frame_convention"],
+                           v["lockstep"], v["sim_step_rate_hz"], tuple(steps), v["duration_s"], design,
+                           max(every, 1))

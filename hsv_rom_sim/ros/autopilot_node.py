@@ -7,7 +7,10 @@ The law and its gains are :mod:`hsv_rom_sim.control.autopilot`'s: the gains come
 (``model_path``, default the shipped one) linearised at its trim and are logged at start-up.
 
 - in  ``odom`` (nav_msgs/Odometry) or ``imu`` (sensor_msgs/Imu: orientation and angular velocity),
-  ``source``; frames as sim_node's ``frame_convention``.
+  ``source``; frames as sim_node's ``frame_convention``. ``rate_source`` takes the rate feedback
+  (p, q, r) from another of the two: ``imu`` flies on sim_node's measured gyro (its ``imu_gyro_*``
+  noise, bias and scale factor) with the attitude from ``odom``. Two messages are joined on their
+  stamps: a state is used once both of its step have arrived (sim_node publishes both per state).
 - in  ``~/attitude_ref`` geometry_msgs/Vector3Stamped: x = phi, y = theta over trim, z = psi [rad];
   replaces the ``attitude_steps`` schedule from then on.
 - out ``fin_cmd`` std_msgs/Float64MultiArray: absolute fin angles [rad] (sim_node's
@@ -111,17 +114,22 @@ class AutopilotNode(Node):
                          durability=DurabilityPolicy.VOLATILE)
         self.pub = self.create_publisher(Float64MultiArray, "fin_cmd", qos)
         self.msg = Float64MultiArray()
-        if cfg.source == "odometry":
-            self.sub_state = self.create_subscription(Odometry, "odom", self._on_odom, qos)
-        else:
-            self.sub_state = self.create_subscription(Imu, "imu", self._on_imu, qos)
+        # the messages a state needs: the attitude's (source) and the rates' (rate_source)
+        self._pending: dict[str, dict[int, np.ndarray]] = {k: {} for k in (cfg.source, cfg.rate_source)}
+        subs = []
+        if "odometry" in self._pending:
+            subs.append(self.create_subscription(Odometry, "odom", self._on_odom, qos))
+        if "imu" in self._pending:
+            subs.append(self.create_subscription(Imu, "imu", self._on_imu, qos))
+        self.state_topics = [sub.topic_name for sub in subs]
         self.create_subscription(Vector3Stamped, "~/attitude_ref", self._on_ref, qos)
         if cfg.lockstep:
             self.kick = self.create_timer(0.05, self._kick_lockstep)
         else:
             self.timer = self.create_timer(1.0 / cfg.rate_hz, self._on_timer)
         self.get_logger().info(
-            f"flying {'lockstep' if cfg.lockstep else f'at {cfg.rate_hz:g} Hz'} on {cfg.source}, "
+            f"flying {'lockstep' if cfg.lockstep else f'at {cfg.rate_hz:g} Hz'} on {cfg.source}"
+            + (f" with the rates from {cfg.rate_source}" if cfg.rate_source != cfg.source else "") + ", "
             f"{len(self.steps)} attitude step(s)" + (f", for {cfg.duration_s:g} s" if cfg.duration_s else ""))
 
     # ------------------------------------------------------------------ inputs
@@ -142,10 +150,34 @@ class AutopilotNode(Node):
             self.get_logger().warning("~/attitude_ref ignored: not finite", throttle_duration_sec=1.0)
 
     def _on_odom(self, msg: Odometry) -> None:
-        self._on_state(_rigid_from_odom(msg, self.cfg.frame_convention), msg.header.stamp)
+        self._arrived("odometry", _rigid_from_odom(msg, self.cfg.frame_convention), msg.header.stamp)
 
     def _on_imu(self, msg: Imu) -> None:
-        self._on_state(_rigid_from_imu(msg, self.cfg.frame_convention), msg.header.stamp)
+        self._arrived("imu", _rigid_from_imu(msg, self.cfg.frame_convention), msg.header.stamp)
+
+    def _arrived(self, kind: str, rigid: np.ndarray, stamp: Any) -> None:
+        """One message of a state: the state itself when it needs one message, else joined with
+        the other message of the same stamp (attitude from ``source``, p, q, r from
+        ``rate_source``) once both are here; older unmatched halves are dropped."""
+        if len(self._pending) == 1:
+            self._on_state(rigid, stamp)
+            return
+        ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        other = "imu" if kind == "odometry" else "odometry"
+        mate = self._pending[other].pop(ns, None)
+        if mate is None:
+            buf = self._pending[kind]
+            buf[ns] = rigid
+            if len(buf) > 100:                 # the other topic is silent: keep the newest
+                del buf[min(buf)]
+            return
+        for buf in self._pending.values():
+            for old in [t for t in buf if t < ns]:
+                del buf[old]
+        att, rates = (rigid, mate) if kind == self.cfg.source else (mate, rigid)
+        x = att.copy()
+        x[3:6] = rates[3:6]
+        self._on_state(x, stamp)
 
     def _on_state(self, rigid: np.ndarray, stamp: Any) -> None:
         t = stamp.sec + 1e-9 * stamp.nanosec
@@ -178,7 +210,8 @@ class AutopilotNode(Node):
         state it starts at."""
         if self.k_last >= 0:
             return
-        if self.pub.get_subscription_count() == 0 or self.count_publishers(self.sub_state.topic_name) == 0:
+        if self.pub.get_subscription_count() == 0 or \
+                any(self.count_publishers(t) == 0 for t in self.state_topics):
             self._linked_at = None
             return
         now = time.monotonic()

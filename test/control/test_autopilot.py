@@ -150,3 +150,41 @@ def test_lockstep_rate_must_divide_the_step_rate() -> None:
     with pytest.raises(ValueError, match="rate_hz: must divide"):
         validate_autopilot_config({"lockstep": True, "rate_hz": 300.0, "sim_step_rate_hz": 1000.0})
     assert validate_autopilot_config({"lockstep": True, "rate_hz": 250.0}).control_every == 4
+
+
+def test_rate_source_follows_source_unless_given() -> None:
+    assert validate_autopilot_config({}).rate_source == "odometry"
+    assert validate_autopilot_config({"source": "imu"}).rate_source == "imu"
+    assert validate_autopilot_config({"rate_source": "imu"}).rate_source == "imu"
+    with pytest.raises(ValueError, match="rate_source"):
+        validate_autopilot_config({"rate_source": "gps"})
+
+
+def test_gyro_rate_feedback_offline_perfect_equals_odometry_noisy_repeats_by_seed() -> None:
+    """fly_closed_loop(rate_source="imu"): a perfect IMU is the odometry's flight bit for bit;
+    gyro errors change the flight, the same seed repeats it bit for bit, another seed does not;
+    the measured rates are the truth plus the errors, in the message's axes."""
+    from hsv_rom_sim.sim.sensors import ImuErrorSpec
+    A, B, x0, u0 = _toy_linear()
+    dyn = _Linear(A, B, x0, u0)
+    g = design_gains(A, B, x0, u0, RIGID_STATE_NAMES)
+    steps = parse_steps(["theta,0.05,none,0.5"])
+    ref = fly_closed_loop(dyn, g, steps, 0.3, 1e-3)
+    perfect = fly_closed_loop(dyn, g, steps, 0.3, 1e-3, rate_source="imu")
+    np.testing.assert_array_equal(perfect.commands, ref.commands)
+    np.testing.assert_array_equal(perfect.gyro, ref.x[:, 3:6])
+    spec = ImuErrorSpec.from_mapping({"gyro_noise_density": 1e-4, "gyro_bias": 1e-3})
+    a, b, c = (fly_closed_loop(dyn, g, steps, 0.3, 1e-3, rate_source="imu", imu=spec, imu_seed=s)
+               for s in (7, 7, 8))
+    np.testing.assert_array_equal(a.commands, b.commands)
+    assert np.abs(a.commands - ref.commands).max() > 1e-6
+    assert np.abs(a.commands - c.commands).max() > 1e-9
+    assert a.gyro is not None and a.gyro.shape == (301, 3)
+    # a bias alone, +1e-3 rad/s on the message's (FLU) axes: (1, -1, -1) e-3 in FRD on every state
+    bias = fly_closed_loop(dyn, g, steps, 0.3, 1e-3, rate_source="imu",
+                           imu=ImuErrorSpec.from_mapping({"gyro_bias": 1e-3}))
+    assert bias.gyro is not None
+    np.testing.assert_allclose(bias.gyro - bias.x[:, 3:6], np.tile([1e-3, -1e-3, -1e-3], (301, 1)),
+                               rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="rate_source"):
+        fly_closed_loop(dyn, g, steps, 0.1, 1e-3, rate_source="gps")
