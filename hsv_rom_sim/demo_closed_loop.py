@@ -18,6 +18,18 @@ sim_node is then stopped (SIGINT finishes the bag), and the states are read back
 (every step's odometry and modal states), not from a live subscriber. This is what
 ``control.closed_loop.fly_closed_loop`` computes offline (test/ros/test_autopilot_node.py).
 
+Disturbances and sensor errors: ``-p/--sim-param NAME:=VALUE`` (repeatable; as the manoeuvre demo,
+one parser for both, :func:`hsv_rom_sim.sim.overrides.parse_sim_params`) passes sim_node
+parameters (``turbulence``, ``turbulence_seed``, ``gusts``, ``wind_ned_mps``, ``imu_*``,
+``sensor_seed``, ...) to every flight alike, so the ROM and the reference plant fly the same air
+(same seeds) and the comparison stays like for like; the lockstep's own settings are refused
+(:data:`RESERVED_SIM_PARAMS`). ``--rate-source imu`` makes autopilot_node feed back the IMU's
+measured rates (with the ``imu_gyro_*`` errors) instead of the odometry's true ones.
+
+    python -m hsv_rom_sim.demo_closed_loop --plant reference -p turbulence:=severe -p turbulence_seed:=7
+    python -m hsv_rom_sim.demo_closed_loop --rate-source imu -p imu_gyro_noise_density:=1e-3 \
+        -p imu_gyro_bias:=0.002
+
 Comparison: eq. 16 (metrics.normalized_error) over the states that move more than 1e-3 of their
 envelope width (sim/suite_metrics.py), mean and max over time and those states.
 """
@@ -32,13 +44,41 @@ import sys
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
+
+from .sim.overrides import SimParam, parse_sim_params
 
 DEFAULT_STEPS = ("theta,1.0,none,1.0", "phi,5.0,18.0,15.0", "psi,10.0,none,1.5")
 STATE_NAMES = ("u", "v", "w", "p", "q", "r", "x", "y", "z", "phi", "theta", "psi",
                "eta1", "eta2", "eta1dot", "eta2dot")
+_LOCKSTEP = "the lockstep: every 1-ms step is commanded and published"
+_BAG = "the demo records each flight and reads its states back"
+#: sim_node parameters the demo sets itself (``-p`` refuses them, with the reason).
+RESERVED_SIM_PARAMS = {
+    "plant": "use --plant", "model_path": "use --model", "fin_rate_limit_deg_s": "use --fin-rate-limit-deg-s",
+    "bag_directory": "use --out", "bag_name": _BAG, "record": _BAG, "step_rate_hz": _LOCKSTEP,
+    "publish_rate_hz": _LOCKSTEP, "step_on_command": _LOCKSTEP, "publish_clock": _LOCKSTEP,
+    "start_paused": _LOCKSTEP, "duration_s": "use --duration (autopilot_node ends the flight)",
+    "frame_convention": "autopilot_node and the bag reader use enu"}
+
+
+def sim_settings(plant: str, out: Path, name: str, model: str | None,
+                 fin_rate_limit_deg_s: float) -> dict[str, Any]:
+    """The sim_node parameters of one lockstep flight (the ``-p`` overrides come on top)."""
+    d: dict[str, Any] = {"plant": plant, "step_rate_hz": 1000.0, "publish_rate_hz": 1000.0,
+                         "step_on_command": True, "publish_clock": False, "record": True,
+                         "fin_rate_limit_deg_s": float(fin_rate_limit_deg_s),
+                         "bag_directory": str(out), "bag_name": name}
+    if model:
+        d["model_path"] = model
+    return d
+
+
+def _ros_param(name: str, value: Any) -> list[str]:
+    text = str(value).lower() if isinstance(value, bool) else str(value)
+    return ["-p", f"{name}:={text}"]
 
 
 def _start(module: str, ros: list[str], log: Path) -> subprocess.Popen:
@@ -126,18 +166,17 @@ class _Watch:
 
 def _fly_once(plant: str, ns: str, out: Path, name: str, steps: list[str], duration_s: float,
               model: str | None, timeout_s: float, fin_rate_limit_deg_s: float,
-              stall_s: float) -> tuple[str, dict[str, Any]]:
+              stall_s: float, sim_params: Sequence[SimParam] = (),
+              rate_source: str = "odometry") -> tuple[str, dict[str, Any]]:
     bag = out / name
     common = ["-r", f"__ns:={ns}", "-r", "/clock:=clock"]
     mp = ["-p", f"model_path:={model}"] if model else []
     sim_log, ap_log = out / f"{name}.sim_node.log", out / f"{name}.autopilot_node.log"
     t0 = time.monotonic()
     watch = _Watch(ns)
-    sim = _start("hsv_rom_sim.ros.sim_node", common + mp + [
-        "-p", f"plant:={plant}", "-p", "step_rate_hz:=1000.0", "-p", "publish_rate_hz:=1000.0",
-        "-p", "step_on_command:=true", "-p", "publish_clock:=false", "-p", "record:=true",
-        "-p", f"fin_rate_limit_deg_s:={float(fin_rate_limit_deg_s)}",
-        "-p", f"bag_directory:={out}", "-p", f"bag_name:={name}"], sim_log)
+    own = sim_settings(plant, out, name, model, fin_rate_limit_deg_s)
+    sim = _start("hsv_rom_sim.ros.sim_node", common + [a for k, v in own.items() for a in _ros_param(k, v)]
+                 + [a for sp in sim_params for a in sp.ros_args], sim_log)
     ap: subprocess.Popen | None = None
     why = ""
     try:
@@ -151,7 +190,8 @@ def _fly_once(plant: str, ns: str, out: Path, name: str, steps: list[str], durat
             steps_param = "[" + ",".join(f'"{s}"' for s in steps) + "]"
             ap = _start("hsv_rom_sim.ros.autopilot_node", common + mp + [
                 "-p", "lockstep:=true", "-p", "rate_hz:=200.0", "-p", "sim_step_rate_hz:=1000.0",
-                "-p", f"duration_s:={float(duration_s)}", "-p", f"attitude_steps:={steps_param}"], ap_log)
+                "-p", f"duration_s:={float(duration_s)}", "-p", f"attitude_steps:={steps_param}",
+                "-p", f"rate_source:={rate_source}"], ap_log)
             last, t_last = watch.count, time.monotonic()
             while ap.poll() is None:
                 now = time.monotonic()
@@ -184,15 +224,18 @@ def _fly_once(plant: str, ns: str, out: Path, name: str, steps: list[str], durat
 
 def fly(plant: str, ns: str, out: Path, name: str, steps: list[str], duration_s: float,
         model: str | None, timeout_s: float, fin_rate_limit_deg_s: float = 0.0,
-        stall_s: float = 20.0, attempts: int = 2) -> dict[str, Any]:
+        stall_s: float = 20.0, attempts: int = 2, sim_params: Sequence[SimParam] = (),
+        rate_source: str = "odometry") -> dict[str, Any]:
     """One lockstep flight (module docstring); returns the bag, its states and the wall time. A
     flight whose lockstep stalls (a command or a state lost while the two nodes discover each
-    other) is flown again from the start, once by default."""
+    other) is flown again from the start, once by default. ``sim_params``: checked ``-p``
+    overrides for sim_node (:func:`hsv_rom_sim.sim.overrides.parse_sim_params`); ``rate_source``
+    autopilot_node's (odometry or imu)."""
     why = ""
     for i in range(attempts):
         nm = name if i == 0 else f"{name}_try{i + 1}"
         why, res = _fly_once(plant, ns, out, nm, steps, duration_s, model, timeout_s,
-                             fin_rate_limit_deg_s, stall_s)
+                             fin_rate_limit_deg_s, stall_s, sim_params, rate_source)
         if not why:
             res["attempts"] = i + 1
             return res
@@ -237,6 +280,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the comparison here")
     ap.add_argument("--fin-rate-limit-deg-s", type=float, default=0.0, help="sim_node's fin rate limit "
                     "(default 0: the ideal actuator, as the manoeuvre suite and fly_closed_loop's default)")
+    ap.add_argument("-p", "--sim-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a sim_node parameter for every flight (repeatable), e.g. -p turbulence:=moderate "
+                         "-p turbulence_seed:=3 -p 'gusts:=[\"w,3.0,150,1.0\"]' -p imu_gyro_noise_density:=1e-3")
+    ap.add_argument("--rate-source", choices=("odometry", "imu"), default="odometry",
+                    help="autopilot_node's rate feedback: odometry (the truth, default) or imu (the "
+                         "measured gyro, with sim_node's imu_gyro_* errors)")
     ap.add_argument("--timeout-s", type=float, default=None, help="wall limit per flight "
                     "(default 120 s + 15 ms per step on the ROM, 40 ms per step on the plant: lockstep through ROS "
                     "with every state published and recorded took ~6 ms a step here)")
@@ -250,24 +299,33 @@ def main(argv: list[str] | None = None) -> int:
     if not a.duration > 0:
         print("demo_closed_loop: --duration must be > 0 s", file=sys.stderr)
         return 2
+    plants = ["rom"] + (["reference"] if a.plant == "reference" else [])
+    out = Path(a.out)
+    try:
+        for p in plants:          # the same overrides, checked with each flight's own settings
+            sim_params = parse_sim_params(a.sim_param, sim_settings(p, out, "check", None,
+                                                                    a.fin_rate_limit_deg_s),
+                                          RESERVED_SIM_PARAMS)
+    except ValueError as exc:
+        print(f"demo_closed_loop: {exc}", file=sys.stderr)
+        return 2
     if a.model is None:
         from .rom.model_file import envelope_model_path
         if envelope_model_path().exists():
             a.model = str(envelope_model_path())
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     ns = "/" + (a.namespace or f"hsv_demo_cl_{os.getpid()}").strip("/")
-    out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
-    plants = ["rom"] + (["reference"] if a.plant == "reference" else [])
     flights = {}
     for p in plants:
         tmo = a.timeout_s or (120 + (15.0 if p == "rom" else 40.0) * a.duration)
         print(f"demo_closed_loop: {p}: sim_node + autopilot_node in {ns}, {a.duration:g} s, "
-              f"steps {a.steps}", flush=True)
+              f"steps {a.steps}, rates from {a.rate_source}"
+              + (f", sim_node {' '.join(sp.text for sp in sim_params)}" if sim_params else ""), flush=True)
         try:
             flights[p] = fly(p, ns, out, f"closed_loop_{stamp}_{p}", a.steps, a.duration, a.model, tmo,
-                             a.fin_rate_limit_deg_s)
+                             a.fin_rate_limit_deg_s, sim_params=sim_params, rate_source=a.rate_source)
         except RuntimeError as exc:
             print(f"demo_closed_loop: {exc}", file=sys.stderr)
             return 1
@@ -275,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"demo_closed_loop: {p}: {f['k'].size} states recorded to {f['bag']}/ in {f['wall_s']:.1f} s wall",
               flush=True)
     res: dict[str, Any] = {"steps": a.steps, "duration_s": a.duration, "namespace": ns, "model": a.model,
+                           "sim_params": [sp.text for sp in sim_params], "rate_source": a.rate_source,
                            "flights": {p: {"bag": f["bag"], "n_states": int(f["k"].size), "wall_s": f["wall_s"],
                                            "attempts": f["attempts"],
                                            "last_t_s": float(f["k"][-1] * 1e-3)} for p, f in flights.items()}}
