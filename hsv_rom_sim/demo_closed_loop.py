@@ -130,7 +130,7 @@ class _Watch:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         self.rclpy, self.ns, self.count = rclpy, ns, 0
         self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx)
+        rclpy.init(args=[], context=self.ctx)     # not sys.argv: its -p NAME:=VALUE is no remap rule
         self.node = rclpy.create_node(f"demo_closed_loop_watch_{os.getpid()}", namespace=ns + "_demo",
                                       context=self.ctx)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)

@@ -19,8 +19,9 @@ The law and its gains are :mod:`hsv_rom_sim.control.autopilot`'s: the gains come
 Free-running, a timer at ``rate_hz`` on the node's clock (sim time with ``use_sim_time``) sends the
 command for the newest state. With ``lockstep: true`` (sim_node ``step_on_command: true``) every
 received state gets one command, a new one every ``sim_step_rate_hz / rate_hz`` states (held
-between): exactly :func:`hsv_rom_sim.control.closed_loop.fly_closed_loop`, bit for bit. The first
-command is the one for the model's trim, which the simulation starts from. ``duration_s`` > 0:
+between): exactly :func:`hsv_rom_sim.control.closed_loop.fly_closed_loop`, bit for bit (with
+``rate_source: imu``, its ``rate_source="imu"`` with sim_node's ``imu_gyro_*`` and ``sensor_seed``).
+The first command is the one for the model's trim, which the simulation starts from. ``duration_s`` > 0:
 exit 0 once that much sim time has been flown. Exit codes: 0 done or stopped, 2 bad parameters.
 """
 from __future__ import annotations

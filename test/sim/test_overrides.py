@@ -80,3 +80,16 @@ def test_a_negative_sensor_error_is_refused_by_name(name: str, x: float) -> None
     item = f"{name}:={x!r}"
     with pytest.raises(ParameterError, match=re.escape(f"--sim-param {item!r}: parameter {name}: must be in")):
         parse_sim_params([item])
+
+
+def test_both_demos_refuse_a_bad_item_before_starting_a_node(capsys) -> None:
+    """The manoeuvre demo and the closed-loop demo share the parser: exit 2, the item named."""
+    from hsv_rom_sim import demo, demo_closed_loop
+    assert demo_closed_loop.main(["-p", "turbulence:=severe", "-p", "imu_gyro_bias:=x"]) == 2
+    assert "--sim-param 'imu_gyro_bias:=x': parameter imu_gyro_bias: expected a number" in capsys.readouterr().err
+    assert demo_closed_loop.main(["-p", "step_on_command:=false"]) == 2
+    assert "step_on_command is set by this program" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        demo.main(["-p", "turbulence:=stormy"])
+    assert e.value.code == 2
+    assert "--sim-param 'turbulence:=stormy'" in capsys.readouterr().err
