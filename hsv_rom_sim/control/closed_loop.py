@@ -138,7 +138,7 @@ def fly_closed_loop(dyn: Any, gains: AutopilotGains, steps: Sequence[AttitudeSte
     ap = Autopilot(gains, 1)
     dt_ctrl = control_every * dt_s
     cmd = ut.copy()
-    gyro = _Gyro(imu or ImuErrorSpec.perfect(), dt_s, imu_seed, convention, K + 1) \
+    gyro = _Gyro(ImuErrorSpec.perfect() if imu is None else imu, dt_s, imu_seed, convention, K + 1) \
         if rate_source == "imu" else None
     status = StepStatus.OK
     k = 0
