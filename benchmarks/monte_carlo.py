@@ -18,8 +18,13 @@ Parts, all measured in one run unless ``--only`` picks some:
   the model, flights, streaming the parts to disk) included. Target >= 1.7 on two free cores.
 - ``turbulence`` (issue 19): ``turbulent_campaign_s``, the wall time of the ``--runs`` campaign of
   config/campaign_envelope.yaml (the envelope model, severe Dryden turbulence with per-run seeds,
-  a 1-cos gust, a steady wind, per-fin biases) in this process, and ``still_campaign_s`` the same
-  campaign in still air, measured in turn. Target <= 60 s.
+  a 1-cos gust, a steady wind, per-fin biases, dispersed vehicles) in this process, and in turn
+  ``still_campaign_s`` the same campaign in still air and ``nominal_vehicle_campaign_s`` in the
+  turbulence without the vehicle dispersions (``vehicle_dispersion_cost``: turbulent over that).
+  Target <= 60 s.
+- ``closed_loop`` (issue 19): ``closed_loop_campaign_s`` for ``--runs`` runs of
+  config/campaign_closed_loop.yaml (the autopilot flying attitude steps with a noisy, biased gyro
+  in its rate feedback, turbulence, dispersed vehicles), and the drivers its sensitivity names.
 - ``100k`` (issue 19): ``runs_per_s_100k`` for a ``--big-runs`` campaign (``--executor``,
   ``--workers``) streamed to a temporary directory, and ``peak_rss_mb``: the largest sum of the
   resident memory of this process and all its child processes (the workers), sampled every
@@ -48,7 +53,7 @@ from _figures import print_figures, write_json
 ROOT = Path(__file__).resolve().parents[1]
 ROM_SPEC: dict[str, Any] = {"kind": "rom", "model_path": "paper", "plant_modules": []}   # campaign_paper.yaml's
 #: the parts --only can name
-PARTS = ("base", "dask", "turbulence", "100k")
+PARTS = ("base", "dask", "turbulence", "closed_loop", "100k")
 
 
 def _config(path: str, rom: Any, **fields: Any):
@@ -113,12 +118,33 @@ def turbulence_figures(args: argparse.Namespace) -> dict[str, Any]:
     env = load_dynamics({"kind": "rom", "model_path": "envelope", "plant_modules": []})
     cfg = _config(args.turbulence_config, env, runs=args.runs, executor={"type": "local"})
     still = _config(args.turbulence_config, env, runs=args.runs, executor={"type": "local"}, air={})
+    from hsv_rom_sim.campaign.config import is_vehicle_dispersion
+    nominal = _config(args.turbulence_config, env, runs=args.runs, executor={"type": "local"})
+    nominal.dispersions = [d for d in nominal.dispersions if not is_vehicle_dispersion(d.name)]
     before = _load()
     res = run_campaign(cfg, env)
     res_still = run_campaign(still, env)
+    res_nominal = run_campaign(nominal, env)
     return {"turbulent_runs": cfg.runs, "turbulent_campaign_s": res.wall_s, "still_campaign_s": res_still.wall_s,
+            "nominal_vehicle_campaign_s": res_nominal.wall_s,
+            "vehicle_dispersion_cost": res.wall_s / res_nominal.wall_s,
             "turbulent_runs_per_s": cfg.runs / res.wall_s, "turbulent_valid_runs": int(res.valid.sum()),
             "turbulent_air": cfg.air, "turbulence_load": {"before": before, "after": _load()}}
+
+
+def closed_loop_figures(args: argparse.Namespace) -> dict[str, Any]:
+    """Issue 19: the closed-loop campaign (autopilot, gyro errors, turbulence, dispersed vehicles)."""
+    from hsv_rom_sim.campaign.report import summarize
+    env = load_dynamics({"kind": "rom", "model_path": "envelope", "plant_modules": []})
+    cfg = _config(args.closed_loop_config, env, runs=args.runs, executor={"type": "local"})
+    before = _load()
+    res = run_campaign(cfg, env)
+    drivers = summarize(res)["sensitivity"]["drivers"]
+    return {"closed_loop_runs": cfg.runs, "closed_loop_campaign_s": res.wall_s,
+            "closed_loop_runs_per_s": cfg.runs / res.wall_s, "closed_loop_valid_runs": int(res.valid.sum()),
+            "closed_loop_drivers": {k: drivers[k] for k in ("final phi", "final theta", "final psi", "peak p",
+                                                           "peak q", "peak r") if k in drivers},
+            "closed_loop_load": {"before": before, "after": _load()}}
 
 
 def _dask_campaign(cfg: Any, rom: Any, workers: int, progress: Any = None) -> tuple[float, Any]:
@@ -211,6 +237,7 @@ def main() -> None:
     ap.add_argument("--only", default=",".join(PARTS), help=f"comma-separated parts of {list(PARTS)}")
     ap.add_argument("--runs", type=int, default=1000)
     ap.add_argument("--turbulence-config", default=str(ROOT / "config" / "campaign_envelope.yaml"))
+    ap.add_argument("--closed-loop-config", default=str(ROOT / "config" / "campaign_closed_loop.yaml"))
     ap.add_argument("--reference-runs", type=int, default=10)
     ap.add_argument("--scaling-runs", type=int, default=2000)
     ap.add_argument("--scaling-batch", type=int, default=250)
@@ -230,6 +257,8 @@ def main() -> None:
         out.update(dask_figures(args, rom))
     if "turbulence" in parts:
         out.update(turbulence_figures(args))
+    if "closed_loop" in parts:
+        out.update(closed_loop_figures(args))
     if "100k" in parts:
         out.update(big_figures(args, rom))
     print_figures(out, 40)

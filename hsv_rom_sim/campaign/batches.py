@@ -21,6 +21,7 @@ from .config import CampaignConfig
 from .flight import campaign_rates, envelope_for, flight_plan, fly_batch
 
 __all__ = ["TraceStats", "BatchResult", "BatchContext", "BatchFailed", "run_batch", "fly_rows", "run_seeds",
+           "SENSOR_STREAM",
            "campaign_air",
            "pack_exit_flags", "unpack_exit_flags", "dynamics_of"]
 
@@ -111,11 +112,17 @@ def unpack_exit_flags(mask: np.ndarray, d: int) -> np.ndarray:
     return np.unpackbits(np.asarray(mask, dtype=np.uint8), axis=1, count=d, bitorder="little").astype(bool)
 
 
-def run_seeds(seed: int, rows: np.ndarray) -> np.ndarray:
+#: The seed stream of the sensors (run_seeds(..., stream=SENSOR_STREAM)); 0 is the air's.
+SENSOR_STREAM = 1
+
+
+def run_seeds(seed: int, rows: np.ndarray, stream: int = 0) -> np.ndarray:
     """(R,) int64 seeds in [0, 2**63) of runs ``rows``, from (campaign seed, run index) only:
     ``SeedSequence([seed, i]).generate_state(1, uint64) >> 1``, so a run's seed does not depend on
-    the batch size, the batch it is in or the executor."""
-    return np.fromiter((int(np.random.SeedSequence([int(seed), int(i)]).generate_state(1, np.uint64)[0]) >> 1
+    the batch size, the batch it is in or the executor. ``stream`` k > 0 gives an independent
+    seed per run for another stochastic input (``SeedSequence([seed, i, k])``; 1: the sensors)."""
+    key = (lambda i: [int(seed), int(i)]) if stream == 0 else (lambda i: [int(seed), int(i), int(stream)])
+    return np.fromiter((int(np.random.SeedSequence(key(i)).generate_state(1, np.uint64)[0]) >> 1
                         for i in np.asarray(rows)), dtype=np.int64, count=len(rows))
 
 
@@ -206,7 +213,8 @@ def fly_rows(cfg: CampaignConfig, dyn: Any, index: int, rows: np.ndarray, sample
     offline run with that seed).
     """
     rows = np.asarray(rows, dtype=np.int64)
-    X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, samples, rows.size)
+    X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, samples, rows.size,
+                                                run_seeds(cfg.seed, rows, SENSOR_STREAM))
     air = campaign_air(cfg, dyn, dt, seeds)
     fb = fly_batch(campaign_rates(dyn, samples, rows.size), X0, F0, commands, n_steps, dt, cfg.decimation,
                    envelope_for(dyn, cfg.envelope_rtol), progress=progress, air=air)

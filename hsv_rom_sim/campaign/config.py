@@ -24,6 +24,13 @@
       coeff_scale:   {dist: normal, sigma: 0.03}                  # every load coefficient, one factor
       coeff_scale:M: {dist: normal, sigma: 0.05}                  # one load's (X Y Z L M N Q1 Q2)
       coeff_bias:N:  {dist: normal, sigma: 1e-5}                  # a bias in coefficient units
+    closed_loop:                   # instead of the manoeuvre: the autopilot (control/autopilot.py) flies
+      steps: ["theta,0.5,none,1.0", "phi,1.0,2.0,10.0"]   # attitude steps 'axis,t_on,t_off,deg'
+      duration_s: 3.0
+      control_every: 5             # a command every 5 steps (200 Hz at 1 kHz), held between
+      rate_source: imu             # odometry (the truth) | imu (the gyro with sensors.imu's errors)
+    sensors:
+      imu: {gyro_noise_density: 1.0e-4, gyro_bias_sigma: 1.0e-3}   # sim_node's imu_* errors, SI
     reference_check: {runs: 5}     # fly a random subset on the reference plant and compare
     output: campaigns/paper
     batch_size: 1000               # runs flown together in one task (memory ~ batch_size)
@@ -58,6 +65,17 @@ are identical bit for bit on either. Memory holds the per-run scalars of every r
 one batch per worker and of the ``keep_traces`` kept runs; the time series of all runs are
 summarised by per-time count, sum, sum of squares, min and max over the valid runs.
 
+Closed loop (``closed_loop:``, instead of ``maneuver``): every run is flown by the autopilot of
+control/autopilot.py, gains designed once from the campaign's model at its trim (the nominal
+vehicle), as autopilot_node does, through control/closed_loop.AutopilotLoop (the law, the
+odometry conversions and the gyro sampling of ``fly_closed_loop`` and of sim_node in lockstep);
+``fin_bias`` adds to its commands (an offset it does not know), ``command_delay`` and
+``command_scale`` belong to the open-loop manoeuvre and are refused. With ``rate_source: imu``
+the rate feedback is the gyro with the errors of ``sensors.imu`` (sim/sensors.py: noise, bias,
+bias spread and walk, scale factor), run i's drawn from its own seed ``run_seeds(seed, i,
+stream=1)``; the realised initial gyro biases of every run (message axes) join the samples as
+``imu:gyro_bias_x|y|z``, so the sensitivity ranks them beside the dispersions.
+
 Air: each run's turbulence comes from its own seed (``batches.run_seeds``: campaign seed and run
 index), so a run flies the same gusts whatever batch or worker flies it, and the same as one
 offline run with that seed. The model must take the air (the envelope model, or ``dynamics:
@@ -77,7 +95,8 @@ from ..util.validate import Field, check_fields
 from ..util.yamlio import read_config
 
 __all__ = ["Dispersion", "CampaignConfig", "ExecutorConfig", "load_campaign_config", "SPECIAL_DISPERSIONS",
-           "EXECUTOR_TYPES", "VEHICLE_DISPERSIONS", "VEHICLE_LOAD_PREFIXES", "is_vehicle_dispersion"]
+           "EXECUTOR_TYPES", "CLOSED_LOOP_FIELDS", "VEHICLE_DISPERSIONS", "VEHICLE_LOAD_PREFIXES",
+           "is_vehicle_dispersion"]
 
 SPECIAL_DISPERSIONS = ("fin_bias", "common_fin_bias", "command_delay", "command_scale")
 #: The vehicle dispersions (campaign/flight.py vehicle_of) and their SI units ("" a factor).
@@ -210,6 +229,13 @@ class CampaignConfig:
     keep_traces: int = 100
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     air: dict[str, Any] = field(default_factory=dict)   # sim.air.air_spec_from_config's arguments
+    closed_loop: dict[str, Any] = field(default_factory=dict)   # CLOSED_LOOP_FIELDS, checked; {}: open loop
+    sensors: dict[str, Any] = field(default_factory=dict)       # {"imu": ImuErrorSpec mapping (SI)}
+
+    def imu_spec(self) -> Any:
+        """The closed loop's :class:`hsv_rom_sim.sim.sensors.ImuErrorSpec` (perfect when none)."""
+        from ..sim.sensors import ImuErrorSpec
+        return ImuErrorSpec.from_mapping(self.sensors.get("imu"), "sensors.imu.")
 
     def air_spec(self) -> Any:
         """The campaign's :class:`hsv_rom_sim.sim.air.AirSpec` (seeds per run, not this one's)."""
@@ -274,6 +300,27 @@ FIELDS: tuple[Field, ...] = (
     Field("keep_traces", "int", 100, "decimated traces kept for the first K runs", lo=0),
     Field("executor", "mapping", {}, "{type: local|dask, workers: N, address: tcp://...}", optional=True),
     Field("air", "mapping", {}, "{turbulence: level, gusts: [...], wind_ned_mps: [n, e, d]}", optional=True),
+    Field("closed_loop", "mapping", {}, "fly the autopilot instead of the manoeuvre: {steps, duration_s, "
+          "control_every, rate_source, ...}", optional=True),
+    Field("sensors", "mapping", {}, "{imu: {gyro_noise_density: ..., ...}}: the errors of the closed "
+          "loop's gyro feedback (rate_source: imu)", optional=True),
+)
+
+#: The fields of ``closed_loop:`` (the autopilot's design as autopilot_node's parameters).
+CLOSED_LOOP_FIELDS: tuple[Field, ...] = (
+    Field("steps", "str_list", None, "attitude steps 'axis,t_on_s,t_off_s,amplitude_deg'"),
+    Field("duration_s", "float", None, "flight time", lo=0.0, lo_open=True, hi=3600.0, unit="s"),
+    Field("control_every", "int", 5, "a new command every k steps, held between", lo=1),
+    Field("rate_source", "str", "odometry", "rate feedback from the odometry (truth) or the gyro",
+          choices=("odometry", "imu")),
+    Field("frame_convention", "str", "enu", "the odometry's convention (sim_node's frame_convention)",
+          choices=("enu", "ned")),
+    Field("fin_limit_deg", "float", 5.0, "fins clipped to trim +- this", lo=0.0, lo_open=True, hi=30.0, unit="deg"),
+    Field("pitch_yaw_omega_rad_s", "float", 8.0, "pitch and yaw closed-loop frequency", lo=0.1, hi=100.0),
+    Field("pitch_yaw_zeta", "float", 0.7, "pitch and yaw closed-loop damping", lo=0.05, hi=2.0),
+    Field("integral_pole_rad_s", "float", 2.0, "the attitude integrators' pole", lo=0.01, hi=50.0),
+    Field("roll_omega_rad_s", "float", 5.0, "roll closed-loop frequency", lo=0.1, hi=100.0),
+    Field("roll_zeta", "float", 0.7, "roll closed-loop damping", lo=0.05, hi=2.0),
 )
 
 #: The fields of ``executor:``.
@@ -330,7 +377,8 @@ def load_campaign_config(source: str | Path | Mapping[str, Any],
                      for d in (_parse_dispersion(str(k), v, units.get(str(k))) for k, v in disp.items())],
         reference_runs=int(ref_runs), output=cfg["output"], envelope_rtol=cfg["envelope_rtol"],
         batch_size=cfg["batch_size"], keep_traces=cfg["keep_traces"], executor=_executor(cfg["executor"] or {}),
-        air=_air(cfg["air"] or {}))
+        air=_air(cfg["air"] or {}), closed_loop=_closed_loop(cfg["closed_loop"] or {}, raw),
+        sensors=_sensors(cfg["sensors"] or {}, cfg["closed_loop"] or {}))
 
 
 AIR_FIELDS: tuple[Field, ...] = (
@@ -350,3 +398,39 @@ def _air(raw: Any) -> dict[str, Any]:
     from ..sim.air import air_spec_from_config
     air_spec_from_config(**out, label="air.gusts")          # gust strings and wind length checked
     return out
+
+
+def _closed_loop(raw: Any, top: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``closed_loop`` section, checked ({} when absent); it replaces ``maneuver``."""
+    if not raw:
+        return {}
+    c = check_fields(CLOSED_LOOP_FIELDS, Field("closed_loop", "mapping").check(raw), "closed_loop.")
+    for name in ("steps", "duration_s"):
+        if c[name] is None:
+            raise ValueError(f"closed_loop.{name}: required")
+    if "maneuver" in top:
+        raise ValueError("maneuver, closed_loop: give one (the closed loop's autopilot flies instead of the "
+                         "open-loop manoeuvre)")
+    from ..control.closed_loop import parse_steps
+    parse_steps(list(c["steps"]), "closed_loop.steps")
+    disp = top.get("dispersions") or {}
+    for name in ("command_delay", "command_scale"):
+        if name in disp:
+            raise ValueError(f"dispersions.{name}: shapes the open-loop manoeuvre; a closed_loop campaign "
+                             f"has none (fin_bias adds to the autopilot's commands)")
+    return dict(c)
+
+
+def _sensors(raw: Any, closed_loop: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``sensors`` section: ``{imu: {...}}`` checked by sim/sensors.py (SI)."""
+    s = Field("sensors", "mapping").check(raw)
+    if set(s) - {"imu"}:
+        raise ValueError(f"sensors: unknown keys {sorted(set(s) - {'imu'})} (allowed: ['imu'])")
+    if not s:
+        return {}
+    from ..sim.sensors import ImuErrorSpec
+    spec = ImuErrorSpec.from_mapping(s.get("imu"), "sensors.imu.")
+    if not spec.is_perfect and (closed_loop or {}).get("rate_source") != "imu":
+        raise ValueError("sensors.imu: the IMU errors enter a campaign only through the closed loop's gyro "
+                         "feedback; set closed_loop.rate_source: imu")
+    return {"imu": spec.to_mapping()}

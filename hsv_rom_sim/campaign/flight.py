@@ -23,7 +23,7 @@ from ..sim.maneuvers import schedule_from_config
 from ..util.threads import single_blas_thread
 
 __all__ = ["FlightBatch", "fly_batch", "envelope_for", "initial_conditions", "Commands", "flight_plan",
-           "vehicle_of", "campaign_rates"]
+           "vehicle_of", "campaign_rates", "ClosedLoopCommands", "plan_steps", "sensor_samples"]
 
 
 @dataclass
@@ -44,11 +44,12 @@ class FlightBatch:
 
 
 def fly_batch(rates: Callable[[np.ndarray, np.ndarray], np.ndarray], X0: np.ndarray, F0: np.ndarray,
-              command: Callable[[int, float], np.ndarray], n_steps: int, dt: float, decimation: int,
+              command: Callable[[int, float, np.ndarray], np.ndarray], n_steps: int, dt: float, decimation: int,
               envelope: Envelope | None = None, actuator: FinActuator = IDEAL_ACTUATOR,
               progress: Callable[[int, int, str], None] | None = None, air: Any = None) -> FlightBatch:
-    """Step N runs for ``n_steps`` steps; ``command(k, t_k)`` gives the (N, m) commands of step k;
-    ``air`` an :class:`hsv_rom_sim.sim.air.AirSource` of the N runs (None: still air)."""
+    """Step N runs for ``n_steps`` steps; ``command(k, t_k, X_k)`` gives the (N, m) commands of
+    step k (X_k (N, n) the states then: a closed loop reads them); ``air`` an
+    :class:`hsv_rom_sim.sim.air.AirSource` of the N runs (None: still air)."""
     X = np.array(X0, dtype=float)
     F = np.array(F0, dtype=float)
     N, n = X.shape
@@ -69,7 +70,7 @@ def fly_batch(rates: Callable[[np.ndarray, np.ndarray], np.ndarray], X0: np.ndar
     with single_blas_thread():
         for k in range(n_steps):
             a = None if air is None else air.at_step()
-            Xn, F, ok = step_batch(rates, X, F, command(k, k * dt), dt, actuator, a)
+            Xn, F, ok = step_batch(rates, X, F, command(k, k * dt, X), dt, actuator, a)
             bad = ~ok
             if bad.any() or diverged.any():
                 diverged |= bad
@@ -166,7 +167,7 @@ class Commands:
     delay: np.ndarray     # (R,) s
     scale: np.ndarray     # (R,)
 
-    def __call__(self, k: int, t: float) -> np.ndarray:
+    def __call__(self, k: int, t: float, X: np.ndarray | None = None) -> np.ndarray:
         shape = self.schedule.shape(t - self.delay) * self.scale
         return self.schedule.base + self.bias + shape[:, None] * self.schedule.amplitude
 
@@ -175,10 +176,60 @@ class Commands:
         return Commands(self.schedule, self.bias[idx], self.delay[idx], self.scale[idx])
 
 
-def flight_plan(cfg: Any, dyn: Any, samples: Mapping[str, np.ndarray], n_runs: int):
-    """(X0 (R, n), F0 (R, m), commands, n_steps, dt) of R runs of campaign ``cfg`` on ``dyn``."""
-    _, u0, X0, bias, delay, scale = initial_conditions(dyn, samples, n_runs)
-    schedule = schedule_from_config(cfg.maneuver, u0)
+@dataclass
+class ClosedLoopCommands:
+    """The commands of R runs flown by the autopilot (control/closed_loop.AutopilotLoop) plus each
+    run's fin bias (R, m) [rad], an offset the autopilot does not know."""
+
+    loop: Any
+    bias: np.ndarray
+
+    def __call__(self, k: int, t: float, X: np.ndarray | None = None) -> np.ndarray:
+        if X is None:
+            raise ValueError("closed loop: the commands need the states")
+        return self.loop.command(k, X) + self.bias
+
+
+def sensor_samples(cfg: Any, sensor_seeds: Callable[[], np.ndarray]) -> dict[str, np.ndarray]:
+    """The realised initial gyro biases (R,) per axis of runs with ``sensor_seeds()`` (R,), in the
+    message's axes [rad/s] (``imu:gyro_bias_x|y|z``), for the sensitivity; {} unless the closed
+    loop feeds back a gyro whose bias spreads from run to run (``gyro_bias_sigma`` > 0)."""
+    cl = getattr(cfg, "closed_loop", None)
+    if not cl or cl["rate_source"] != "imu":
+        return {}
+    spec = cfg.imu_spec()
+    if not np.any(spec.gyro_bias_sigma):
+        return {}
+    from ..sim.sensors import ImuModel
+    b = ImuModel(spec, 1.0 / cfg.step_rate_hz, sensor_seeds()).bias_gyro     # (R, 3)
+    return {f"imu:gyro_bias_{a}": b[:, j].copy() for j, a in enumerate("xyz") if spec.gyro_bias_sigma[j] > 0}
+
+
+def plan_steps(cfg: Any, u0: np.ndarray) -> tuple[int, float]:
+    """(n_steps, dt [s]) of campaign ``cfg`` about trim fins u0 (m,): the manoeuvre's or the
+    closed loop's duration."""
     dt = 1.0 / cfg.step_rate_hz
-    n_steps = int(round(schedule.duration_s / dt))
+    cl = getattr(cfg, "closed_loop", None)
+    duration = cl["duration_s"] if cl else schedule_from_config(cfg.maneuver, u0).duration_s
+    return int(round(duration / dt)), dt
+
+
+def flight_plan(cfg: Any, dyn: Any, samples: Mapping[str, np.ndarray], n_runs: int,
+                sensor_seeds: np.ndarray | None = None):
+    """(X0 (R, n), F0 (R, m), commands, n_steps, dt) of R runs of campaign ``cfg`` on ``dyn``;
+    ``sensor_seeds`` (R,) seed the closed loop's gyro errors (batches.run_seeds stream 1)."""
+    _, u0, X0, bias, delay, scale = initial_conditions(dyn, samples, n_runs)
+    n_steps, dt = plan_steps(cfg, u0)
+    cl = getattr(cfg, "closed_loop", None)
+    if cl:
+        from ..control.autopilot import AutopilotDesign, gains_for
+        from ..control.closed_loop import AutopilotLoop, parse_steps
+        design = AutopilotDesign(cl["pitch_yaw_omega_rad_s"], cl["pitch_yaw_zeta"], cl["integral_pole_rad_s"],
+                                 cl["roll_omega_rad_s"], cl["roll_zeta"], np.radians(cl["fin_limit_deg"]))
+        seeds = np.zeros(n_runs, dtype=np.int64) if sensor_seeds is None else np.asarray(sensor_seeds)
+        loop = AutopilotLoop(dyn.state_names, gains_for(dyn, design), parse_steps(list(cl["steps"]),
+                             "closed_loop.steps"), dt, n_runs, int(cl["control_every"]), cl["frame_convention"],
+                             cl["rate_source"], cfg.imu_spec(), seeds, u_start=u0)
+        return X0, u0 + bias, ClosedLoopCommands(loop, bias), n_steps, dt
+    schedule = schedule_from_config(cfg.maneuver, u0)
     return X0, schedule.base + bias, Commands(schedule, bias, delay, scale), n_steps, dt

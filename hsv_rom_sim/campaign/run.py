@@ -23,9 +23,10 @@ from typing import Any, Callable, Iterator, Mapping
 import numpy as np
 
 from ..sampling.lhs import unit_latin_hypercube
-from .batches import BatchContext, BatchFailed, BatchResult, campaign_air, run_batch, run_seeds
+from .batches import SENSOR_STREAM, BatchContext, BatchFailed, BatchResult, campaign_air, run_batch, run_seeds
 from .config import CampaignConfig
-from .flight import FlightBatch, campaign_rates, envelope_for, flight_plan, fly_batch, initial_conditions
+from .flight import (FlightBatch, campaign_rates, envelope_for, flight_plan, fly_batch, initial_conditions,
+                     plan_steps, sensor_samples)
 from .result import CampaignResult, Collector
 from .store import PartWriter, meta_of
 
@@ -177,10 +178,11 @@ def run_campaign(cfg: CampaignConfig, dyn: Any, reference_dyn: Any = None, progr
         cfg.validate_names(reference_dyn.state_names, reference_dyn.input_names,
                            tuple(getattr(reference_dyn, "load_names", ())), accepts_vehicle(reference_dyn))
     samples = draw_dispersions(cfg, tuple(dyn.input_names))
+    samples.update(sensor_samples(cfg, lambda: run_seeds(cfg.seed, np.arange(cfg.runs), SENSOR_STREAM)))
     x0, u0 = (np.asarray(a, dtype=float) for a in dyn.trim)
     ref_rows = reference_rows(cfg) if reference_dyn is not None else np.zeros(0, dtype=np.int64)
     keep = np.union1d(np.arange(min(cfg.keep_traces, cfg.runs), dtype=np.int64), ref_rows)
-    _, _, _, n_steps, dt = flight_plan(cfg, dyn, {}, 0)
+    n_steps, dt = plan_steps(cfg, u0)
     campaign_air(cfg, dyn, dt, np.zeros(1, dtype=np.int64))     # refused by name before any batch
     if reference_dyn is not None and ref_rows.size:
         campaign_air(cfg, reference_dyn, dt, np.zeros(1, dtype=np.int64))
@@ -242,7 +244,7 @@ def _reference_check(cfg: CampaignConfig, dyn: Any, reference_dyn: Any, samples:
     """Fly ``rows`` on the reference dynamics (same initial conditions, commands, air from the
     runs' seeds and dispersed vehicles) and compare with their kept ROM traces by eq. 16."""
     sub = {k: v[rows] for k, v in samples.items()}
-    X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, sub, rows.size)
+    X0, F0, commands, n_steps, dt = flight_plan(cfg, dyn, sub, rows.size, run_seeds(cfg.seed, rows, SENSOR_STREAM))
     air = campaign_air(cfg, reference_dyn, dt, run_seeds(cfg.seed, rows))
     ref = fly_batch(campaign_rates(reference_dyn, sub, rows.size), X0, F0, commands, n_steps, dt, cfg.decimation,
                     envelope_for(reference_dyn, cfg.envelope_rtol), air=air)

@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from ..frames import RIGID_STATE_NAMES
 
-__all__ = ["AutopilotDesign", "AutopilotGains", "design_gains", "linearize", "Autopilot"]
+__all__ = ["AutopilotDesign", "AutopilotGains", "design_gains", "gains_for", "linearize", "Autopilot"]
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,13 @@ def design_gains(A: np.ndarray, B: np.ndarray, x_trim: np.ndarray, u_trim: np.nd
         fin_limit_rad=d.fin_limit_rad, theta_trim_rad=float(x_trim[i["theta"]]), derivatives=der)
 
 
+def gains_for(dyn: Any, design: AutopilotDesign | None = None) -> AutopilotGains:
+    """The gains of dynamics ``dyn`` (a ROM or a plant: ``rates``, ``trim``, ``state_names``)
+    linearised at its trim, as autopilot_node designs them at start-up."""
+    x0, u0 = (np.asarray(a, dtype=float) for a in dyn.trim)
+    return design_gains(*linearize(dyn.rates, x0, u0), x0, u0, dyn.state_names, design)
+
+
 class Autopilot:
     """The law for N runs: ``command(rigid (N, 12), ref (N, 3), dt_s)`` -> fins (N, m) [rad].
 
@@ -156,7 +163,8 @@ class Autopilot:
         a_p = -g.k_p * p - g.k_phi * e_phi
         a_q = -g.k_q * q - g.k_theta * e_th - g.k_itheta * self.i_theta
         a_r = -g.k_r * r - g.k_psi * e_psi - g.k_ipsi * self.i_psi
-        raw = g.u_trim + np.stack([a_p, a_q, a_r], axis=1) @ g.allocation.T
+        W = g.allocation                                        # elementwise: a run's bits do not
+        raw = g.u_trim + a_p[:, None] * W[:, 0] + a_q[:, None] * W[:, 1] + a_r[:, None] * W[:, 2]  # depend on N
         lo, hi = g.u_trim - g.fin_limit_rad, g.u_trim + g.fin_limit_rad
         fins = np.clip(raw, lo, hi)
         free = np.all(fins == raw, axis=1)                      # conditional integration

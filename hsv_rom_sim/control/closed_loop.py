@@ -35,7 +35,7 @@ from .autopilot import Autopilot, AutopilotGains
 from ..util.validate import csv_items
 
 __all__ = ["AttitudeStep", "parse_steps", "references", "measured_rigid_state", "ClosedLoopFlight",
-           "fly_closed_loop", "AXES", "RATE_SOURCES"]
+           "fly_closed_loop", "AutopilotLoop", "AXES", "RATE_SOURCES"]
 
 AXES = ("phi", "theta", "psi")
 #: Where fly_closed_loop's rate feedback comes from: the odometry (truth) or the measured gyro.
@@ -113,6 +113,66 @@ class ClosedLoopFlight:
     gyro: np.ndarray | None = None
 
 
+class AutopilotLoop:
+    """The autopilot of N runs as the fixed step's command source (the module docstring's loop):
+    :meth:`command` ``(k, X)`` gives the fins (N, m) [rad] of step k from the states X (N, n) at
+    t_k = k dt: every ``control_every`` steps the autopilot reads the measured rigid states and
+    the references at t_k, and its command holds between. With ``rate_source="imu"`` the gyro of
+    run i (seed ``imu_seeds[i]``) is sampled at every step, as sim_node publishes in lockstep.
+
+    ``steps``: the attitude steps of every run, or with ``per_run_steps`` one list per run.
+    ``u_start`` (m,): the command before the first control step (default the gains' trim).
+    ``keep_gyro``: keep every sample (``gyro_samples`` (K+1, N, 3)) for K+1 states.
+    Used by :func:`fly_closed_loop`, the manoeuvre suite (sim/suite.py) and closed-loop campaigns
+    (campaign/flight.py), so one law and one sampling convention serve all three.
+    """
+
+    def __init__(self, state_names: Sequence[str], gains: AutopilotGains, steps: Sequence[Any], dt_s: float,
+                 n_runs: int = 1, control_every: int = 5, convention: str = "enu",
+                 rate_source: str = "odometry", imu: ImuErrorSpec | None = None,
+                 imu_seeds: Sequence[int] | np.ndarray = (1,), u_start: np.ndarray | None = None,
+                 per_run_steps: bool = False, keep_gyro: int = 0) -> None:
+        if not (isinstance(control_every, int) and control_every >= 1):
+            raise ValueError(f"control_every: must be an integer >= 1, got {control_every!r}")
+        if rate_source not in RATE_SOURCES:
+            raise ValueError(f"rate_source: must be one of {list(RATE_SOURCES)}, got {rate_source!r}")
+        if per_run_steps and len(steps) != n_runs:
+            raise ValueError(f"steps: expected one list per run ({n_runs}), got {len(steps)}")
+        names = list(state_names)
+        self.ridx = np.array([names.index(s) for s in RIGID_STATE_NAMES])
+        self.steps, self.per_run = list(steps), per_run_steps
+        self.dt_s, self.every, self.convention = float(dt_s), control_every, convention
+        self.ap = Autopilot(gains, n_runs)
+        u0 = gains.u_trim if u_start is None else np.asarray(u_start, dtype=float)
+        self.cmd = np.tile(u0, (n_runs, 1))
+        self.gyro = _Gyro(ImuErrorSpec.perfect() if imu is None else imu, dt_s, imu_seeds, convention,
+                          keep_gyro) if rate_source == "imu" else None
+        if self.gyro is not None and self.gyro.model.seeds.size != n_runs:
+            raise ValueError(f"imu_seeds: expected one seed per run ({n_runs}), got {self.gyro.model.seeds.size}")
+
+    def references(self, t: float) -> np.ndarray:
+        """The references (N, 3) or (3,) [rad] at t [s]."""
+        if self.per_run:
+            return np.stack([references(s, t) for s in self.steps])
+        return references(self.steps, t)
+
+    def command(self, k: int, X: np.ndarray) -> np.ndarray:
+        """The fins (N, m) [rad] of step k from the states X (N, n) at t_k (held between control steps)."""
+        rig = X[:, self.ridx]
+        g_k = self.gyro.sample(k, rig) if self.gyro is not None else None
+        if k % self.every == 0:
+            meas = measured_rigid_state(rig, self.convention)
+            if g_k is not None and k > 0:
+                meas[:, 3:6] = g_k
+            self.cmd = self.ap.command(meas, self.references(k * self.dt_s), self.every * self.dt_s)
+        return self.cmd
+
+    def last_state(self, k: int, X: np.ndarray) -> None:
+        """The gyro sample of the last state (index k, after the last command)."""
+        if self.gyro is not None:
+            self.gyro.sample(k, X[:, self.ridx])
+
+
 def fly_closed_loop(dyn: Any, gains: AutopilotGains, steps: Sequence[AttitudeStep], t_final_s: float,
                     dt_s: float, control_every: int = 5, convention: str = "enu",
                     actuator: FinActuator = IDEAL_ACTUATOR, x0: np.ndarray | None = None,
@@ -121,36 +181,20 @@ def fly_closed_loop(dyn: Any, gains: AutopilotGains, steps: Sequence[AttitudeSte
     """Fly the autopilot on ``dyn`` (a ROM or the reference plant) from its trim (or ``x0``);
     ``rate_source="imu"``: p, q, r from the gyro with the errors ``imu`` (None: perfect) drawn from
     ``imu_seed``, sampled every ``dt_s`` (module docstring)."""
-    if not (isinstance(control_every, int) and control_every >= 1):
-        raise ValueError(f"control_every: must be an integer >= 1, got {control_every!r}")
-    if rate_source not in RATE_SOURCES:
-        raise ValueError(f"rate_source: must be one of {list(RATE_SOURCES)}, got {rate_source!r}")
-    names = list(dyn.state_names)
-    ridx = np.array([names.index(s) for s in RIGID_STATE_NAMES])
     xt, ut = (np.asarray(a, dtype=float) for a in dyn.trim)
+    K = int(round(t_final_s / dt_s))
+    loop = AutopilotLoop(dyn.state_names, gains, steps, dt_s, 1, control_every, convention, rate_source, imu,
+                         [imu_seed], u_start=ut, keep_gyro=K + 1)
     x_start = xt if x0 is None else np.asarray(x0, dtype=float)
     sim = FixedStepSim(dyn, dt_s, x_start, ut, actuator=actuator)
-    K = int(round(t_final_s / dt_s))
     X = np.empty((K + 1, x_start.size))
     F = np.empty((K + 1, ut.size))
     C = np.empty((K, ut.size))
     X[0], F[0] = sim.x, sim.fins
-    ap = Autopilot(gains, 1)
-    dt_ctrl = control_every * dt_s
-    cmd = ut.copy()
-    gyro = _Gyro(ImuErrorSpec.perfect() if imu is None else imu, dt_s, imu_seed, convention, K + 1) \
-        if rate_source == "imu" else None
     status = StepStatus.OK
     k = 0
     for k in range(K):
-        rig = sim.x[ridx]
-        g_k = gyro.sample(k, rig) if gyro is not None else None
-        if k % control_every == 0:
-            tk = k * dt_s
-            meas = measured_rigid_state(rig, convention)
-            if g_k is not None and k > 0:
-                meas[3:6] = g_k
-            cmd = ap.command(meas, references(steps, tk), dt_ctrl)[0]
+        cmd = loop.command(k, sim.x[None])[0]
         C[k] = cmd
         status = sim.step(cmd)
         if status in (StepStatus.DIVERGED, StepStatus.HELD, StepStatus.STOPPED):
@@ -159,25 +203,31 @@ def fly_closed_loop(dyn: Any, gains: AutopilotGains, steps: Sequence[AttitudeSte
     else:
         k = K
     n = k + 1
-    if gyro is not None and n == K + 1:
-        gyro.sample(K, X[K, ridx])               # the last state's sample (after the last command)
+    if n == K + 1:
+        loop.last_state(K, X[K][None])
     t = np.arange(n) * dt_s
+    g = loop.gyro
     return ClosedLoopFlight(t, X[:n], F[:n], C[: n - 1], references(steps, t), status,
-                            gyro.out[:n] if gyro is not None else None)
+                            g.out[:n, 0] if g is not None and g.out is not None else None)
 
 
 class _Gyro:
-    """The measured body rates FRD (n, 3) [rad/s], one sample per state as sim_node publishes
-    them: the true rates in the message's axes through :class:`ImuModel`, read back into FRD."""
+    """The measured body rates FRD (N, 3) [rad/s] of N runs, one sample per state as sim_node
+    publishes them: the true rates in the message's axes through :class:`ImuModel`, read back
+    into FRD; ``keep`` > 0 keeps the first ``keep`` samples in ``out`` (keep, N, 3)."""
 
-    def __init__(self, spec: ImuErrorSpec, dt_s: float, seed: int, convention: str, n: int) -> None:
-        self.model = ImuModel(spec, dt_s, [seed])
+    def __init__(self, spec: ImuErrorSpec, dt_s: float, seeds: Sequence[int] | np.ndarray, convention: str,
+                 keep: int = 0) -> None:
+        self.model = ImuModel(spec, dt_s, seeds)
         self.enu = convention != "ned"
-        self.out = np.full((n, 3), np.nan)
-        self._accel = np.zeros((1, 1, 3))          # the specific force does not enter the gyro
+        N = self.model.seeds.size
+        self.out = np.full((keep, N, 3), np.nan) if keep else None
+        self._accel = np.zeros((N, 1, 3))          # the specific force does not enter the gyro
 
     def sample(self, k: int, rigid: np.ndarray) -> np.ndarray:
-        true = rigid_state_to_odom(rigid).angular_flu if self.enu else rigid[3:6]
-        g = self.model.measure(np.asarray(true, dtype=float)[None, None], self._accel)[0][0, 0]
-        self.out[k] = flu_to_frd(g) if self.enu else g
-        return self.out[k]
+        true = rigid_state_to_odom(rigid).angular_flu if self.enu else rigid[:, 3:6]
+        g = self.model.measure(np.asarray(true, dtype=float)[:, None], self._accel)[0][:, 0]
+        g = flu_to_frd(g) if self.enu else g
+        if self.out is not None and k < self.out.shape[0]:
+            self.out[k] = g
+        return g

@@ -42,7 +42,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray
 
-from ..control.autopilot import Autopilot, design_gains, linearize
+from ..control.autopilot import Autopilot, gains_for
 from ..control.closed_loop import parse_steps, references
 from ..control.config import AUTOPILOT_PARAMETERS, AutopilotConfig, validate_autopilot_config
 from ..frames import (RIGID_STATE_NAMES, enu_flu_quat_to_ned_frd, flu_to_frd, odom_to_rigid_state,
@@ -94,8 +94,7 @@ class AutopilotNode(Node):
         from ..sim.dynamics import load_dynamics
         dyn = load_dynamics({"kind": "rom", "model_path": cfg.model_path or None})
         x_trim, u_trim = (np.asarray(a, dtype=float) for a in dyn.trim)
-        A, B = linearize(dyn.rates, x_trim, u_trim)
-        self.gains = design_gains(A, B, x_trim, u_trim, dyn.state_names, cfg.design)
+        self.gains = gains_for(dyn, cfg.design)
         ridx = [list(dyn.state_names).index(s) for s in RIGID_STATE_NAMES]
         self.rigid_trim = x_trim[ridx]
         self.ap = Autopilot(self.gains, 1)

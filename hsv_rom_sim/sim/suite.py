@@ -29,7 +29,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..frames import RIGID_STATE_NAMES
 from ..util.units import DEG
 from .integrators import _rate_of, step_batch
 from .maneuvers import Doublet, Schedule, SineSweep, TopHat
@@ -180,8 +179,7 @@ def fly_batch(dyn: Any, mans: Sequence[Manoeuvre], gains: Any = None, dt_s: floa
     """Fly ``mans`` on ``dyn`` (a ROM, the reference plant, any dynamics with ``rates`` and
     ``trim``) as rows of one batch; ``gains`` (an ``AutopilotGains``) for the closed-loop rows.
     A row that goes non-finite stops there (its trajectory is NaN after)."""
-    from ..control.autopilot import Autopilot
-    from ..control.closed_loop import measured_rigid_state, parse_steps, references
+    from ..control.closed_loop import AutopilotLoop, parse_steps
     rates = _rate_of(dyn, batched=True)
     xt, ut = (np.asarray(a, dtype=float) for a in dyn.trim)
     xs = xt if x0 is None else np.asarray(x0, dtype=float)
@@ -195,10 +193,8 @@ def fly_batch(dyn: Any, mans: Sequence[Manoeuvre], gains: Any = None, dt_s: floa
     t_all = np.arange(K + 1) * dt_s
     ci = np.flatnonzero(closed)
     steps = [parse_steps(list(mans[int(i)].steps)) for i in ci]
-    refs = np.stack([references(s, t_all) for s in steps]) if ci.size else np.zeros((0, K + 1, 3))
-    names = list(dyn.state_names)
-    ridx = np.array([names.index(s) for s in RIGID_STATE_NAMES]) if ci.size else np.zeros(0, int)
-    ap = Autopilot(gains, ci.size) if ci.size else None
+    loop = AutopilotLoop(dyn.state_names, gains, steps, dt_s, ci.size, control_every, u_start=ut,
+                         per_run_steps=True) if ci.size else None
     X = np.full((n_rows, K + 1, n), np.nan)
     F = np.full((n_rows, K + 1, m), np.nan)
     C = np.full((n_rows, K, m), np.nan)
@@ -214,10 +210,9 @@ def fly_batch(dyn: Any, mans: Sequence[Manoeuvre], gains: Any = None, dt_s: floa
         act = alive & (k < Ks)
         if not act.any():
             break
-        if ap is not None and k % control_every == 0:
+        if loop is not None and k % control_every == 0:
             t0 = time.perf_counter()
-            meas = measured_rigid_state(x[ci][:, ridx])
-            u[ci] = ap.command(meas, refs[:, k], control_every * dt_s)
+            u[ci] = loop.command(k, x[ci])
             ap_s[ci] += (time.perf_counter() - t0) / ci.size
         for i in np.flatnonzero(act & ~closed):
             u[i] = cmds[i][k]                                   # type: ignore[index]
@@ -247,8 +242,7 @@ def single_run_wall_s(dyn: Any, man: Manoeuvre, gains: Any = None, dt_s: float =
     compiled model; closed loop: the steps of :func:`control.closed_loop.fly_closed_loop`, the
     same loop, its fixed steps timed), its states (K+1, n), and the whole run's wall time
     (closed loop: with the autopilot and the odometry conversions)."""
-    from ..control.autopilot import Autopilot
-    from ..control.closed_loop import measured_rigid_state, parse_steps, references
+    from ..control.closed_loop import AutopilotLoop, parse_steps
     from .integrators import FixedStepSim, StepStatus, simulate_rk4
     xt, ut = (np.asarray(a, dtype=float) for a in dyn.trim)
     if not man.closed:
@@ -258,20 +252,15 @@ def single_run_wall_s(dyn: Any, man: Manoeuvre, gains: Any = None, dt_s: float =
         w = time.perf_counter() - t0
         return w, tr.x, w
     steps = parse_steps(list(man.steps))
-    names = list(dyn.state_names)
-    ridx = np.array([names.index(s) for s in RIGID_STATE_NAMES])
     K = man.n_steps(dt_s)
     X = np.full((K + 1, xt.size), np.nan)
     t_all = time.perf_counter()
     sim = FixedStepSim(dyn, dt_s, xt, ut)
     X[0] = sim.x
-    ap = Autopilot(gains, 1)
-    cmd = ut.copy()
+    loop = AutopilotLoop(dyn.state_names, gains, steps, dt_s, 1, control_every, u_start=ut)
     step_s = 0.0
     for k in range(K):
-        if k % control_every == 0:
-            cmd = ap.command(measured_rigid_state(sim.x[ridx]), references(steps, k * dt_s),
-                             control_every * dt_s)[0]
+        cmd = loop.command(k, sim.x[None])[0]
         t0 = time.perf_counter()
         st = sim.step(cmd)
         step_s += time.perf_counter() - t0
