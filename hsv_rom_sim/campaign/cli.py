@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_campaign_config(args.config, units, overrides)
         if args.reference_runs is not None:
             cfg.reference_runs = args.reference_runs
-        cfg.validate_names(dyn.state_names, dyn.input_names)
+        cfg.validate_for(dyn)
         ref = load_dynamics(_spec(model, "reference", args.plant_module)) if cfg.reference_runs > 0 else None
     except (ValueError, OSError) as exc:
         print(f"monte_carlo: {exc}", file=sys.stderr)

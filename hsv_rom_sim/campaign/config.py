@@ -258,6 +258,13 @@ class CampaignConfig:
         """Number of batches: ceil(runs / batch_size)."""
         return -(-self.runs // self.batch_size)
 
+    def validate_for(self, dyn: Any) -> None:
+        """:meth:`validate_names` for dynamics ``dyn`` (its names, loads and whether it takes a
+        vehicle, sim/integrators.accepts_vehicle)."""
+        from ..sim.integrators import accepts_vehicle
+        self.validate_names(dyn.state_names, dyn.input_names, tuple(getattr(dyn, "load_names", ())),
+                            accepts_vehicle(dyn))
+
     def validate_names(self, state_names: Sequence[str], input_names: Sequence[str],
                        load_names: Sequence[str] = (), accepts_vehicle: bool = False) -> None:
         """Every dispersion must name a state, an input, a special quantity or (dynamics that

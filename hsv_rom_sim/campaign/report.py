@@ -111,6 +111,12 @@ def summarize(res: CampaignResult, units: tuple[str, ...] | None = None) -> dict
         out["sensitivity"] = sensitivity(res).to_dict()
     if res.config.air:
         out["air"] = dict(res.config.air)
+    if res.config.closed_loop:
+        out["closed_loop"] = dict(res.config.closed_loop)
+    else:
+        out["maneuver"] = dict(res.config.maneuver)
+    if res.config.sensors:
+        out["sensors"] = dict(res.config.sensors)
     if res.reference is not None:
         out["reference_check"] = {k: v for k, v in res.reference.items() if k != "x"}
     return out

@@ -172,11 +172,9 @@ def run_campaign(cfg: CampaignConfig, dyn: Any, reference_dyn: Any = None, progr
     Raises :class:`CampaignError` (a batch failed) or :class:`CampaignInterrupted` (Ctrl-C); the
     parts already written stay readable (``store.load_campaign``).
     """
-    from ..sim.integrators import accepts_vehicle
-    cfg.validate_names(dyn.state_names, dyn.input_names, tuple(getattr(dyn, "load_names", ())), accepts_vehicle(dyn))
+    cfg.validate_for(dyn)
     if reference_dyn is not None and cfg.reference_runs > 0:
-        cfg.validate_names(reference_dyn.state_names, reference_dyn.input_names,
-                           tuple(getattr(reference_dyn, "load_names", ())), accepts_vehicle(reference_dyn))
+        cfg.validate_for(reference_dyn)
     samples = draw_dispersions(cfg, tuple(dyn.input_names))
     samples.update(sensor_samples(cfg, lambda: run_seeds(cfg.seed, np.arange(cfg.runs), SENSOR_STREAM)))
     x0, u0 = (np.asarray(a, dtype=float) for a in dyn.trim)

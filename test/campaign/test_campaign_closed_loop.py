@@ -84,3 +84,20 @@ def test_the_roll_gyro_bias_drives_the_final_roll_attitude(rom):
 def test_bad_closed_loop_or_sensor_config_names_the_field(cfg, msg):
     with pytest.raises(ValueError, match=msg):
         load_campaign_config(cfg)
+
+
+def test_the_cli_flies_the_shipped_closed_loop_config(tmp_path):
+    """``monte_carlo config/campaign_closed_loop.yaml`` (vehicle dispersions, gyro errors,
+    turbulence) end to end, with a reference check: exit 0, the realised gyro biases and the
+    vehicle quantities in the sensitivity, ROM vs plant within eq. 16 max 5 %."""
+    import json
+    from pathlib import Path
+
+    from hsv_rom_sim.campaign.cli import main
+    cfg = Path(__file__).resolve().parents[2] / "config" / "campaign_closed_loop.yaml"
+    assert main([str(cfg), "--runs", "4", "--out", str(tmp_path), "--no-plots", "--reference-runs", "1"]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    rho = s["sensitivity"]["rho"]["final phi"]
+    assert {"imu:gyro_bias_x", "mass_scale", "coeff_scale:L", "cg_x"} <= set(rho)
+    assert max(s["reference_check"]["max_norm_error"].values()) <= 0.05
+    assert s["closed_loop"]["rate_source"] == "imu" and s["sensors"]["imu"]["gyro_bias_sigma"] == [1e-3] * 3
