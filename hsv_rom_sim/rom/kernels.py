@@ -27,8 +27,9 @@ rounding (1e-13 relative), and are the same on every call of the same build.
 """
 from __future__ import annotations
 
+import functools
 from collections import namedtuple
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from numba import njit
@@ -36,7 +37,7 @@ from numba.extending import overload
 
 from ..util.jit import kernel_cache
 
-__all__ = ["poly_rate_point", "PolyRate", "rate_into", "rate_point", "monomial_runs", "poly_rate"]
+__all__ = ["poly_rate_point", "poly_rate_bound", "PolyRate", "rate_into", "rate_point", "monomial_runs", "poly_rate"]
 
 #: The 1-step polynomial: ``idx`` (d,) int64 picks each polynomial input from [x; u]; ``center``,
 #: ``inv_hw`` (d,) map it to [-1, 1]; ``runs`` (R, 4) int64 the feature plan (dst, src, var, len);
@@ -194,3 +195,9 @@ def poly_rate_point(rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     kernel and bits, with less call overhead from Python (numba types a namedtuple argument on
     every call; single arrays go through its fast path)."""
     return _poly_point(rec.idx, rec.center, rec.inv_hw, rec.runs, rec.C, rec.z, rec.feat, x, u)
+
+
+def poly_rate_bound(rec: Any) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``rate(x, u)``: :func:`poly_rate_point` with the record's arrays bound once
+    (``functools.partial``: no Python frame and no attribute lookups per call; the same bits)."""
+    return functools.partial(_poly_point, rec.idx, rec.center, rec.inv_hw, rec.runs, rec.C, rec.z, rec.feat)

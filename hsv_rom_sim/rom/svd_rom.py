@@ -435,12 +435,10 @@ class RomModel:
         want = getattr(self, "_want_compiled", None)
         if form == "1step" and (jit_available() if want is None else want):
             # one compiled call instead of ~8 numpy calls (rom/kernels.py); same monomial form
-            from .kernels import poly_rate, poly_rate_point
+            from .kernels import poly_rate, poly_rate_bound
             rec = poly_rate(self.poly_index, center, inv_hw, mbasis.exponents[mono_terms], mono_coef)
-
-            def rate_compiled(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-                """State rates (n,) at one state x (n,) and input u (m,): one compiled call."""
-                return poly_rate_point(rec, x, u)
+            #: state rates (n,) at one state x (n,) and input u (m,): one compiled call
+            rate_compiled = poly_rate_bound(rec)
             rate_compiled(np.zeros(n), np.zeros(m))          # compile, or load from the cache, now
             self.compiled = rec
             self.rate = rate_compiled
