@@ -9,6 +9,8 @@ from hsv_rom_sim.plants.flow import (AIR_NAMES, LoadsPlant, VehicleDispersion, c
                                      physics_from_spec, wind_body)
 from hsv_rom_sim.plants.ic3x import IC3XPlant
 
+from plants_for_tests import random_vehicles  # noqa: E402
+
 
 @pytest.fixture(scope="module")
 def ic3x() -> IC3XPlant:
@@ -141,12 +143,7 @@ def test_ic3x_vehicle_per_row_equals_each_row_s_own_vehicle(ic3x: IC3XPlant) -> 
     """A batch of N runs with N vehicles (a leading run axis) gives row i the rates of row i
     flown alone with vehicle i (to rounding: the plant's panel sums are vectorised over rows)."""
     X, U = _points(ic3x, n=6, seed=4)
-    rng = np.random.default_rng(2)
-    v = VehicleDispersion(mass_scale=1 + 0.05 * rng.standard_normal(6),
-                          inertia_scale=1 + 0.05 * rng.standard_normal((6, 3)),
-                          cg_offset_m=0.02 * rng.standard_normal((6, 3)),
-                          coeff_scale=1 + 0.05 * rng.standard_normal((6, 8)),
-                          coeff_bias=1e-4 * rng.standard_normal((6, 8)))
+    v = random_vehicles(6, seed=2)
     assert v.n_runs == 6 and v.rows(slice(2, 4)).n_runs == 2
     f = ic3x.f(X, U, vehicle=v)
     for i in range(6):

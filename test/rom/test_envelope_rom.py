@@ -15,6 +15,8 @@ from hsv_rom_sim.sim.dynamics import PlantDynamics, RomDynamics, load_dynamics
 from hsv_rom_sim.sim.envelope import FlowEnvelope, make_envelope
 from hsv_rom_sim.sim.integrators import FixedStepSim, StepStatus, simulate_rk4, simulate_rk4_batch
 
+from plants_for_tests import random_vehicles  # noqa: E402
+
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 DEG = np.pi / 180
 
@@ -137,12 +139,7 @@ def test_compiled_rates_take_one_vehicle_per_row(model) -> None:
     if model.compiled is None:
         pytest.skip("numba not available")
     X, U = _envelope_points(model, 64, 21)
-    rng = np.random.default_rng(5)
-    v = VehicleDispersion(mass_scale=1 + 0.05 * rng.standard_normal(64),
-                          inertia_scale=1 + 0.05 * rng.standard_normal((64, 3)),
-                          cg_offset_m=0.02 * rng.standard_normal((64, 3)),
-                          coeff_scale=1 + 0.05 * rng.standard_normal((64, 8)),
-                          coeff_bias=1e-4 * rng.standard_normal((64, 8)))
+    v = random_vehicles(64, seed=5)
     f_c, f_n = model.rates(X, U, vehicle=v), model.rates_numpy(X, U, vehicle=v)
     scale = np.maximum(np.abs(f_n).max(axis=0), 1e-9)
     assert np.max(np.abs(f_c - f_n) / scale) <= 1e-12

@@ -49,3 +49,15 @@ class NaNInCorner(SpringMassChain):
             raise FloatingPointError("solver diverged")
         out = super().f(X, U)
         return np.where((X[:, :1].real > 1.4), np.nan, out)
+
+
+def random_vehicles(n: int, seed: int, n_loads: int = 8):
+    """n dispersed vehicles (a run axis on every field of plants.flow.VehicleDispersion): mass,
+    inertia and coefficient factors 1 +- 5 %, CG offsets of 2 cm, coefficient biases of 1e-4."""
+    from hsv_rom_sim.plants.flow import VehicleDispersion
+    rng = np.random.default_rng(seed)
+    return VehicleDispersion(mass_scale=1 + 0.05 * rng.standard_normal(n),
+                             inertia_scale=1 + 0.05 * rng.standard_normal((n, 3)),
+                             cg_offset_m=0.02 * rng.standard_normal((n, 3)),
+                             coeff_scale=1 + 0.05 * rng.standard_normal((n, n_loads)),
+                             coeff_bias=1e-4 * rng.standard_normal((n, n_loads)))
