@@ -171,6 +171,8 @@ class RomDynamics:
         #: the loads the model learns (coefficient dispersions name them); () for the paper form
         self.load_names: tuple[str, ...] = tuple(physics.load_names) if physics is not None and \
             self.accepts_vehicle else ()
+        #: ``vehicle_record(vehicle)``: a copy of the compiled record flying that vehicle (or None)
+        self.vehicle_record = getattr(model, "vehicle_record", None)
         #: an envelope-form model's guard in flow variables: (flow(X, U), flow names, flow box,
         #: state/input box, flow_point(x, u)) for sim.envelope.make_envelope; None for the paper form
         self.flow_guard: tuple[Any, ...] | None = None

@@ -180,6 +180,9 @@ class FixedStepSim:
     envelope: optional :class:`Envelope`; its policy decides what a step that leaves it does.
     air: optional :class:`AirSource` of one run (sim/air.py): its row k is held over step k;
     still air is no air (the same bits), moving air needs dynamics that take it (:func:`check_air`).
+    vehicle: optional dispersed vehicle (plants/flow.py, one vehicle) for dynamics with
+    ``accepts_vehicle``; a compiled record that takes one (field ``veh``, packed by the dynamics'
+    ``vehicle_record``) gets a private copy, the generic step passes ``vehicle=`` to the rates.
     Attributes after each step: ``k``, ``t`` (= k dt), ``x``, ``fins``, ``fin_rate`` ((fins_k+1 -
     fins_k) / dt), ``env_status`` (int8 per envelope variable), ``n_outside`` (how many are
     outside), ``status``.
@@ -187,10 +190,11 @@ class FixedStepSim:
 
     def __init__(self, rate: RateFn | Any, dt: float, x0: np.ndarray, fins0: np.ndarray,
                  actuator: FinActuator = IDEAL_ACTUATOR, envelope: Envelope | None = None,
-                 air: AirSource | None = None) -> None:
+                 air: AirSource | None = None, vehicle: VehicleDispersion | None = None) -> None:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: must be a finite number of seconds > 0, got {dt!r}")
         self.air = check_air(rate, air)
+        self.vehicle = vehicle
         if self.air is not None and (self.air.n != 1 or not math.isclose(self.air.dt, dt, rel_tol=1e-12)):
             raise ValueError(f"air: expected the air of one run at dt = {dt} s, got {self.air.n} runs "
                              f"at {self.air.dt} s")
@@ -198,6 +202,15 @@ class FixedStepSim:
         #: in moving air: the batched rates with ``air=`` (single-point fast paths take no air)
         self._rates_air: Any = _rate_of(rate, batched=True) if self.air is not None else None
         self._rec = compiled_rate(rate)            # the whole step in one compiled call
+        if vehicle is not None:
+            if vehicle.n_runs not in (None, 1):
+                raise ValueError(f"vehicle: one vehicle for one trajectory, got {vehicle.n_runs}")
+            vrates = vehicle_rates(rate, _rate_of(rate, batched=True), vehicle, 1)
+            self.rate = lambda x, u: vrates(x[None, :], u[None, :])[0]
+            if self.air is not None:
+                self._rates_air = vrates
+            make = getattr(rate, "vehicle_record", None)
+            self._rec = make(vehicle) if self._rec is not None and callable(make) else None
         # a compiled record that takes the air reads it from its field ``air`` (9,): this run gets
         # its own copy of the record (the model's stays still) and writes each step's air into it
         self._rec_air = None
@@ -212,6 +225,11 @@ class FixedStepSim:
         self.actuator = actuator
         self.envelope = envelope
         self.reset(x0, fins0)
+
+    @property
+    def compiled_record(self) -> Any:
+        """The compiled-rate record this run steps with (its own copy with air or a vehicle), or None."""
+        return self._rec
 
     def reset(self, x0: np.ndarray, fins0: np.ndarray) -> None:
         """Back to t = 0 at (x0, fins0), fin rates zero."""
@@ -373,9 +391,10 @@ def _n_steps(t_final: float | None, dt: float, n_steps: int | None) -> int:
 def simulate_rk4(dyn: Any, x0: np.ndarray, schedule: Any, dt: float, t_final: float | None = None,
                  n_steps: int | None = None, fins0: np.ndarray | None = None,
                  actuator: FinActuator = IDEAL_ACTUATOR, envelope: Envelope | None = None,
-                 air: AirSource | None = None) -> Trajectory:
+                 air: AirSource | None = None, vehicle: VehicleDispersion | None = None) -> Trajectory:
     """Fixed-step run from x0; ``schedule`` is u(t) (callable), a command array (K, m) or None;
-    ``air`` the run's :class:`AirSource` (None or still: no disturbance).
+    ``air`` the run's :class:`AirSource` (None or still: no disturbance); ``vehicle`` a dispersed
+    vehicle (plants/flow.py; None: nominal) for dynamics with ``accepts_vehicle``.
 
     Runs ``n_steps`` (or round(t_final / dt)) steps, ending early when a step is held, stopped
     or diverges (the trajectory then ends at the last accepted state).
@@ -388,12 +407,12 @@ def simulate_rk4(dyn: Any, x0: np.ndarray, schedule: Any, dt: float, t_final: fl
     fins0 = np.asarray(fins0, dtype=float).reshape(-1)
     K = _n_steps(t_final, dt, n_steps)
     cmds = _commands(schedule, K, dt, fins0.size, fins0)
-    sim = FixedStepSim(dyn, dt, x0, fins0, actuator, envelope, air)
+    sim = FixedStepSim(dyn, dt, x0, fins0, actuator, envelope, air, vehicle)
     X = np.empty((K + 1, x0.size))
     F = np.empty((K + 1, fins0.size))
     FR = np.zeros((K + 1, fins0.size))
     X[0], F[0] = sim.x, sim.fins
-    rec = compiled_rate(dyn)
+    rec = compiled_rate(dyn) if vehicle is None else sim.compiled_record
     if rec is not None and envelope is None and sim.air is None:
         # a compiled model runs the whole loop in one call: the same actuator and RK4 arithmetic
         # as FixedStepSim.step, step for step (sim/kernels.py)

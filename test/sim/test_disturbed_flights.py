@@ -7,10 +7,10 @@ import pytest
 
 from hsv_rom_sim.plants import load_plant
 from hsv_rom_sim.plants.flow import VehicleDispersion
-from hsv_rom_sim.rom.model_file import envelope_model_path, load_model
+from hsv_rom_sim.rom.model_file import envelope_model_path, load_model, paper_model_path
 from hsv_rom_sim.sim.air import AirSource, AirSpec, air_spec_from_config, reference_of
 from hsv_rom_sim.sim.dynamics import PlantDynamics, RomDynamics
-from hsv_rom_sim.sim.integrators import simulate_rk4
+from hsv_rom_sim.sim.integrators import simulate_rk4, simulate_rk4_batch
 from hsv_rom_sim.sim.suite_metrics import FlightEnvelope, score
 
 DT = 1e-3
@@ -77,15 +77,36 @@ def test_a_mass_and_inertia_dispersion_flown_by_the_rom_equals_the_plant(rom, re
     t = np.arange(K) * DT
     s = ((t >= 0.1) & (t < 0.3)).astype(float) - ((t >= 0.3) & (t < 0.5)).astype(float)
     cmds = u0[None] + np.radians(1.0) * s[:, None]
-    d_rom = Dispersed(rom, veh, rom.model.rates)
-    d_ref = Dispersed(ref, veh, lambda X, U, air, v: ref.plant.f(X, U, air=air, vehicle=v))
-    tr_rom = simulate_rk4(d_rom, x0, cmds, DT, n_steps=K, fins0=u0)
-    tr_ref = simulate_rk4(d_ref, x0, cmds, DT, n_steps=K, fins0=u0)
+    tr_rom = simulate_rk4(rom, x0, cmds, DT, n_steps=K, vehicle=veh)
+    tr_ref = simulate_rk4(ref, x0, cmds, DT, n_steps=K, vehicle=veh)
     nominal = simulate_rk4(rom, x0, cmds, DT, n_steps=K)
     sc, sc_nominal = _score(rom, tr_ref, tr_rom), _score(rom, tr_ref, nominal)
     assert sc["left_envelope_s"] == 0.0
     assert sc["eq16_max"] <= 0.05, sc
     assert sc_nominal["eq16_max"] > 2 * sc["eq16_max"], (sc_nominal, sc)     # the dispersion matters
+    # the compiled single run (the record's own vehicle row) is the numpy model's flight
+    d_np = Dispersed(rom, veh, rom.model.rates_numpy)
+    np.testing.assert_allclose(tr_rom.x, simulate_rk4(d_np, x0, cmds, DT, n_steps=K, fins0=u0).x,
+                               rtol=1e-10, atol=1e-9)
+    assert rom.model.compiled.veh.size == 0                                  # the model's stays nominal
+
+
+def test_a_batch_of_dispersed_vehicles_flies_each_vehicle_s_single_run(rom):
+    """simulate_rk4_batch with one vehicle per run: row i is simulate_rk4 with vehicle i (to
+    rounding: the batched numpy RK4 and the compiled single step)."""
+    from plants_for_tests import random_vehicles
+    x0, u0 = rom.trim
+    v = random_vehicles(3, seed=8)
+    batch = simulate_rk4_batch(rom, np.tile(x0, (3, 1)), None, DT, n_steps=300, vehicle=v)
+    for i in range(3):
+        single = simulate_rk4(rom, x0, None, DT, n_steps=300, vehicle=v.rows([i]))
+        np.testing.assert_allclose(batch.x[:, i], single.x, rtol=1e-11, atol=1e-10)
+    assert np.ptp(batch.x[-1, :, 2]) > 1e-4                                # the vehicles differ
+    with pytest.raises(ValueError, match="vehicle"):
+        simulate_rk4(rom, x0, None, DT, n_steps=3, vehicle=v)
+    paper = RomDynamics(load_model(paper_model_path()))
+    with pytest.raises(ValueError, match=r"vehicle .*the paper's form"):
+        simulate_rk4(paper, paper.trim[0], None, DT, n_steps=3, vehicle=v.rows([0]))
 
 
 def test_turbulence_same_seed_same_flight_and_still_air_is_today_s(rom):

@@ -130,6 +130,17 @@ class EnvelopeModel:
             self.rate = rate_compiled
         self._nm = (n, m)
 
+    def vehicle_record(self, vehicle: VehicleDispersion) -> Any:
+        """A copy of the compiled record flying one dispersed vehicle (its packed row in the
+        record's ``veh``; the model's own record stays nominal), or None without numba."""
+        if self.compiled is None:
+            return None
+        from .kernels import vehicle_rows
+        V = vehicle_rows(vehicle, len(self.physics.load_names))
+        if V.shape[0] != 1:
+            raise ValueError(f"vehicle: one vehicle for the single-point record, got {V.shape[0]}")
+        return self.compiled._replace(veh=V[0].copy())
+
     def _rate_numpy(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         return self.rates_numpy(np.asarray(x, dtype=float)[None, :], np.asarray(u, dtype=float)[None, :])[0]
 
