@@ -46,7 +46,7 @@ def _dynamics(obj: Any) -> Any:
 def simulate(dynamics: Any, x0: np.ndarray, inputs: Any = None, dt: float = 1e-3,
              t_final: float = 1.0, method: str = "rk4", *, fins0: np.ndarray | None = None,
              actuator: FinActuator = IDEAL_ACTUATOR, envelope: Envelope | None = None,
-             **options: Any) -> Trajectory:
+             air: Any = None, vehicle: Any = None, **options: Any) -> Trajectory:
     """Fly ``dynamics`` from ``x0`` for ``t_final`` seconds.
 
     dynamics: a :class:`RomModel`, a :class:`Plant`, any object with ``rate``/``rates`` (and
@@ -57,6 +57,9 @@ def simulate(dynamics: Any, x0: np.ndarray, inputs: Any = None, dt: float = 1e-3
     method: ``"rk4"`` the package's fixed step (actuator, then classical RK4 with the fins held;
     what sim_node and campaigns step), or an adaptive ``solve_ivp`` method (``"rk45"``,
     ``"DOP853"``, ...; ``dt`` then sets the output spacing, ``options`` go to solve_ivp).
+    air: a :class:`hsv_rom_sim.sim.air.AirSource` (turbulence, gusts, wind; one seed per run) and
+    vehicle: a :class:`hsv_rom_sim.plants.flow.VehicleDispersion` (one, or one per run), for
+    dynamics that take them (the envelope model, the reference plant); fixed step only.
     Returns a :class:`~hsv_rom_sim.sim.integrators.Trajectory` (t, x, fins, ...).
     """
     dyn = _dynamics(dynamics)
@@ -68,9 +71,11 @@ def simulate(dynamics: Any, x0: np.ndarray, inputs: Any = None, dt: float = 1e-3
     if method in _FIXED:
         if x0.ndim == 2:
             return simulate_rk4_batch(dyn, x0, inputs, dt, t_final, fins0=fins0, actuator=actuator,
-                                      envelope=envelope)
+                                      envelope=envelope, air=air, vehicle=vehicle)
         return simulate_rk4(dyn, x0, inputs, dt, t_final, fins0=fins0, actuator=actuator,
-                            envelope=envelope)
+                            envelope=envelope, air=air, vehicle=vehicle)
+    if method in _ADAPTIVE and (air is not None or vehicle is not None):
+        raise ValueError(f"air, vehicle: for the fixed step (method 'rk4'), not {method!r}")
     if method in _ADAPTIVE:
         if x0.ndim != 1:
             raise ValueError(f"x0: an adaptive method flies one run (n,), got shape {x0.shape}")

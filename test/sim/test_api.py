@@ -25,6 +25,24 @@ def test_simulate_flies_the_paper_manoeuvre_in_five_lines():
     assert np.abs(ad.x[-1] - tr.x[-1]).max() / np.abs(tr.x).max() < 1e-3
 
 
+def test_simulate_flies_the_envelope_model_through_the_air_with_a_dispersed_vehicle():
+    """``simulate(..., air=, vehicle=)`` is the lower-level fixed step with them, bit for bit;
+    an adaptive method refuses them by name."""
+    from hsv_rom_sim.plants.flow import VehicleDispersion
+    from hsv_rom_sim.sim.air import AirSource, AirSpec, reference_of
+    from hsv_rom_sim.sim.integrators import simulate_rk4
+    from hsv_rom_sim.sim.dynamics import load_dynamics
+    env = load_dynamics({"kind": "rom", "model_path": "envelope"})
+    x0, _ = env.trim
+    veh = VehicleDispersion(mass_scale=1.03, cg_offset_m=(-0.01, 0.0, 0.0))
+    air = lambda: AirSource(AirSpec("severe", seed=2), reference_of(env), 1e-3)  # noqa: E731
+    tr = hs.simulate(env, x0, None, t_final=0.2, air=air(), vehicle=veh)
+    np.testing.assert_array_equal(tr.x, simulate_rk4(env, x0, None, 1e-3, 0.2, air=air(), vehicle=veh).x)
+    assert np.abs(tr.x[-1] - hs.simulate(env, x0, None, t_final=0.2).x[-1]).max() > 1e-6
+    with pytest.raises(ValueError, match="air, vehicle"):
+        hs.simulate(env, x0, None, t_final=0.2, method="rk45", vehicle=veh)
+
+
 def test_simulate_refuses_an_unknown_method():
     model = hs.load_model()
     with pytest.raises(ValueError, match="method"):
