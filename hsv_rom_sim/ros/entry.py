@@ -3,15 +3,17 @@
 ``ros2 run hsv_rom_sim sim_node`` runs :func:`sim_node`: it makes SIGINT and SIGTERM exit with
 code 0 even while the modules are still importing (the signal is noted, and sim_node's main stops
 at its next safe point), spawns the stepping process at once (its
-imports - numpy, numba, the compiled step - overlap the node's rclpy imports), then imports
-:mod:`hsv_rom_sim.ros.sim_node` and runs its ``main``. Imports only the standard library itself.
+imports - numpy, numba, the compiled step - overlap the node's rclpy imports), initialises rclpy
+and makes the process's DDS participant (:func:`early_participant`), then imports
+:mod:`hsv_rom_sim.ros.sim_node` and runs its ``main``. Imports only the standard library itself
+(rclpy in :func:`early_participant`).
 """
 from __future__ import annotations
 
 import signal
 from typing import Any
 
-__all__ = ["sim_node", "quiet_signals", "early_stepper", "stop_requested"]
+__all__ = ["sim_node", "quiet_signals", "early_stepper", "early_participant", "stop_requested"]
 
 #: the signal that asked the node to stop while it was still importing (0: none)
 _STOPPED_BY = [0]
@@ -45,8 +47,27 @@ def early_stepper() -> Any:
     return spawn_stepper()
 
 
+def early_participant(args: list[str]) -> Any:
+    """rclpy's context and this process's DDS participant, made before sim_node's own imports
+    (numpy, the model, the package: 0.1-0.4 s on a busy 2-core host), so that other processes
+    discover it that much sooner. The participant comes with the context's first node: a hidden
+    one (leading underscore, no parameter services, no rosout, none of the command line's
+    remappings), destroyed once sim_node exists. None if rclpy fails here: main then reports."""
+    import os
+    import rclpy
+    try:
+        rclpy.init(args=args)
+        return rclpy.create_node(f"_sim_node_boot_{os.getpid()}", use_global_arguments=False,
+                                 start_parameter_services=False, enable_rosout=False)
+    except Exception:   # noqa: BLE001 - main's own rclpy.init says what is wrong
+        rclpy.try_shutdown()
+        return None
+
+
 def sim_node() -> int:
+    import sys
     quiet_signals()
     stepper = early_stepper()
+    boot = early_participant(sys.argv)
     from .sim_node import main
-    return main(stepper=stepper)
+    return main(stepper=stepper, boot=boot)

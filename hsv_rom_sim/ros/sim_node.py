@@ -42,13 +42,14 @@ from __future__ import annotations
 import sys
 
 if __name__ == "__main__":               # run as a program: what hsv_rom_sim.ros.entry does
-    from hsv_rom_sim.ros.entry import quiet_signals, early_stepper
+    from hsv_rom_sim.ros.entry import quiet_signals, early_stepper, early_participant
     quiet_signals()                      # a signal during the imports: noted, exit 0 at main's start
     _EARLY_STEPPER = early_stepper()     # its imports overlap ours
+    _BOOT = early_participant(sys.argv)  # discoverable before our imports
 
 import time  # noqa: E402
 import threading  # noqa: E402
-from typing import Any, Sequence  # noqa: E402
+from typing import TYPE_CHECKING, Any, Sequence  # noqa: E402
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
@@ -67,7 +68,6 @@ from std_msgs.msg import Float64MultiArray, UInt32  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from ..bag.cdr import cdr_bytes  # noqa: E402
-from ..bag.recorder import Recorder, new_bag_directory  # noqa: E402
 from ..frames import RIGID_STATE_NAMES as RIGID  # noqa: E402
 from ..realtime import shm as S  # noqa: E402
 from ..realtime.process import wait_ready  # noqa: E402
@@ -83,6 +83,9 @@ from ..sim.envelope import describe_status  # noqa: E402
 from .params import coerce_callback, declare_table, given_parameters, int_to_double  # noqa: E402
 from .sim_services import SimServices  # noqa: E402
 from .sim_messages import DiagnosticsInput, RateWindow, StateMessages, diagnostic_statuses, state_arrays  # noqa: E402
+
+if TYPE_CHECKING:                        # imported when a recording starts (mcap: ~60 ms)
+    from ..bag.recorder import Recorder
 
 __all__ = ["SimNode", "main", "dynamics_spec", "DEFAULTS", "validate_config",
            "ParameterError", "RIGID", "STATE_QOS_DICT"]
@@ -259,6 +262,7 @@ class SimNode(SimServices, Node):
     def _open_recorder(self, cfg: SimConfig) -> Recorder:
         """A recorder on a new bag folder (bag_directory/bag_name, or sim_<date>_<time> with a
         suffix if that exists); ParameterError if the folder cannot be made."""
+        from ..bag.recorder import Recorder, new_bag_directory
         directory = new_bag_directory(cfg.bag_directory, cfg.bag_name, "sim")
         topics = [(self.pub_odom.topic_name, Odometry), (self.pub_modal.topic_name, JointState),
                   (self.pub_fins.topic_name, JointState), (self.pub_imu.topic_name, Imu),
@@ -536,12 +540,14 @@ class SimNode(SimServices, Node):
             print(f"[INFO] [{self.get_name()}]: {text}", file=sys.stderr, flush=True)
 
 
-def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = None) -> int:
+def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = None,
+         boot: Node | None = None) -> int:
     """Console script / ``ros2 run`` entry point; 0 also when stopped by a signal at any moment.
-
-    ``stepper``: a stepping process spawned earlier (hsv_rom_sim.ros.entry), else one is now.
+    ``stepper``: a stepping process spawned earlier (hsv_rom_sim.ros.entry), else one is now;
+    ``boot``: entry.early_participant's hidden node (rclpy initialised), destroyed once ours exists.
     """
-    quiet_signals()                      # a stop is noted, acted on at the safe points below
+    if boot is None:
+        quiet_signals()                  # a stop is noted, acted on at the safe points below
     node = None
     code = 0
     try:
@@ -549,11 +555,15 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
             raise KeyboardInterrupt
         if stepper is None:              # first: its imports (numpy, the compiled step) overlap ours
             stepper = spawn_stepper()
-        rclpy.init(args=list(args) if args is not None else sys.argv)
+        if boot is None:
+            rclpy.init(args=list(args) if args is not None else sys.argv)
         if stop_requested():
             raise KeyboardInterrupt
         try:
             node = SimNode(stepper=stepper)
+            if boot is not None:
+                boot.destroy_node()
+                boot = None
             if stop_requested():
                 raise KeyboardInterrupt
         except ParameterError as exc:
@@ -580,9 +590,11 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
             node.destroy_node()
         elif stepper is not None:
             stepper.dismiss()
+        if boot is not None:
+            boot.destroy_node()
         rclpy.try_shutdown()
     return code
 
 
 if __name__ == "__main__":
-    sys.exit(main(stepper=_EARLY_STEPPER))
+    sys.exit(main(stepper=_EARLY_STEPPER, boot=_BOOT))
