@@ -83,10 +83,16 @@ def test_a_full_disk_keeps_the_node_simulating_reports_error_and_keeps_what_was_
     lis.listen("/odom", Odometry)
     lis.listen("/diagnostics", DiagnosticArray)
     # 50 Hz states: a chunk per second (~0.1 MB) fits in the 256 KiB even when a flush is late
+    # started paused and unpaused once the listener sees its publisher: the 256 KiB fill in ~2.5 s,
+    # and a late DDS discovery (up to ~3.3 s here) must not leave the listener nothing in common
     p = start_node(model_params() + ["record:=true", f"bag_directory:={small_disk}", "bag_name:=full",
-                                     "publish_rate_hz:=50.0",
+                                     "publish_rate_hz:=50.0", "start_paused:=true",
                                      "diagnostics_rate_hz:=10.0", "envelope_ignore:=['x', 'y']"], ns=lis.ns)
     try:
+        from std_srvs.srv import SetBool
+        lis.wait_for(lambda: lis.count_publishers("/odom") > 0 or p.poll() is not None, 90, "sim_node")
+        assert p.poll() is None, stop_node(p)[1][-3000:]
+        assert lis.call(SetBool, "/sim_node/pause", SetBool.Request(data=False)).success
         lis.wait_for(lambda: len(lis.messages("/odom")) > 0 or p.poll() is not None, 90, "odometry")
         assert p.poll() is None, stop_node(p)[1][-3000:]
         lis.wait_for(lambda: _recording_error(lis), 30, "the recording ERROR on /diagnostics")
