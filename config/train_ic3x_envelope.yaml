@@ -4,7 +4,7 @@
 # The form (rom/envelope/): exact rigid-body, modal, gravity, thrust and atmosphere physics; learned
 # are the 8 aerodynamic loads as coefficients in the aeroballistic frame of 15 flow variables
 # (V, alpha_t, phi_a, p, q, r, h, eta, eta', fin mixes), mirror parity, Legendre total degree 4
-# with phi_a at half weight, exact at trim (KKT), compressed with refit.
+# with alpha_t and phi_a at half weight, exact at trim (KKT), compressed with refit.
 description: "IC3X envelope model: envelope form over config/ic3x_envelope.yaml"
 plant: ic3x
 plant_args:
@@ -15,7 +15,10 @@ forms: [envelope]
 envelope_file: ic3x_envelope.yaml   # relative to this file
 envelope_fit:
   order: 4                          # total degree, counted with the weights below
-  degree_weights: {phi_a: 0.5}      # phi_a up to degree 8
+  # alpha_t and phi_a up to degree 8: the plant's d2M/dalpha2 changes ~10x between 3.5 and 1.5
+  # deg below trim (docs/envelope-model.md section 2); at degree 4 in alpha_t the pitching moment
+  # there was 15-18 N m off, which drifted the pitch doublets (issue 18)
+  degree_weights: {alpha_t: 0.5, phi_a: 0.5}
   n_dense: 10000                    # extra points in the quarter box about trim ...
   dense_shrink: 0.25
   dense_weight: 3.0                 # ... weighted 3

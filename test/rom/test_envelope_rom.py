@@ -81,6 +81,19 @@ def test_rest_at_trim_60_s(model) -> None:
     assert np.max(np.abs(tr.x - expect) / width) <= 1e-6
 
 
+def test_longitudinal_loads_follow_the_alpha_curvature(model, plant) -> None:
+    """On the alpha line through trim (alpha trim +-5 deg, every other flow variable at trim) the
+    plant's d2M/dalpha2 changes ~10x within 2 deg below trim; the learned X, Z, M, Q2 follow it
+    within 1e-3 of their range there (issue 18: at degree 4 in alpha_t, M was 3.4e-3 off, which
+    drifted the pitch doublets; docs/envelope-model.md section 2)."""
+    x0, u0 = model.trim
+    W = np.repeat(model.flow(x0[None], u0[None]), 41, 0)
+    W[:, 1] += np.linspace(-5, 5, 41) * DEG
+    Lp, Lr = plant.loads_of_flow(W), model.loads_of_flow(W)
+    for i in (0, 2, 4, 7):                                      # X Z M Q2
+        assert np.abs(Lr[:, i] - Lp[:, i]).max() <= 1e-3 * np.ptp(Lp[:, i])
+
+
 def test_compiled_rate_equals_numpy_model(model) -> None:
     assert model.compiled is not None
     X, U = _envelope_points(model, 300, 5)
