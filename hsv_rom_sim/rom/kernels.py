@@ -184,6 +184,15 @@ with kernel_cache():
         _poly_rate_into(idx, center, inv_hw, runs, C, z, feat, x, u, out)
         return out
 
+    @njit(cache=True)
+    def _poly_point_packed(idx, runs, C, cw, x, u):  # pragma: no cover - compiled
+        # cw = [center (d), inv_hw (d), z (d), feat (E)]: the same kernel on views, fewer
+        # arguments for numba to unbox per call from Python
+        d = idx.shape[0]
+        out = np.empty(x.shape[0])
+        _poly_rate_into(idx, cw[:d], cw[d:2 * d], runs, C, cw[2 * d:3 * d], cw[3 * d:], x, u, out)
+        return out
+
 
 def rate_point(rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """x_dot (n,) at one point from Python: one compiled call (a new array each call)."""
@@ -198,6 +207,8 @@ def poly_rate_point(rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def poly_rate_bound(rec: Any) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """``rate(x, u)``: :func:`poly_rate_point` with the record's arrays bound once
-    (``functools.partial``: no Python frame and no attribute lookups per call; the same bits)."""
-    return functools.partial(_poly_point, rec.idx, rec.center, rec.inv_hw, rec.runs, rec.C, rec.z, rec.feat)
+    """``rate(x, u)``: :func:`poly_rate_point`'s kernel with the record's arrays bound once
+    (``functools.partial``: no Python frame, no attribute lookups and six arguments per call: the
+    float data and work buffers in one array of its own; the same arithmetic and bits)."""
+    cw = np.concatenate([rec.center, rec.inv_hw, np.empty(rec.z.size), np.empty(rec.feat.size)])
+    return functools.partial(_poly_point_packed, rec.idx, rec.runs, rec.C, cw)
