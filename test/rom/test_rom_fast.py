@@ -182,8 +182,8 @@ def test_a_new_process_loads_every_kernel_from_the_disk_cache():
             "m = load_model(paper_model_path()); x0, u0 = m.trim\n"
             "simulate_rk4(m, x0, None, 1e-3, n_steps=3)\n"
             "s = FixedStepSim(m, 1e-3, x0, u0); s.step(u0)\n"
-            "print(sum(len(f.stats.cache_misses) for f in (K._run, K._step, R._poly_point)),"
-            " sum(sum(f.stats.cache_hits.values()) for f in (K._run, K._step, R._poly_point)))\n")
+            "print(sum(len(f.stats.cache_misses) for f in (K._run, K._step, R._poly_point_packed)),"
+            " sum(sum(f.stats.cache_hits.values()) for f in (K._run, K._step, R._poly_point_packed)))\n")
     outs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
             for _ in range(2)]
     for o in outs:
