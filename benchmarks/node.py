@@ -172,7 +172,8 @@ def _launch(ns: str, params: list[str], env: dict | None = None) -> subprocess.P
                             start_new_session=True)
 
 
-def _stop(p: subprocess.Popen) -> None:
+def stop_process(p: subprocess.Popen) -> None:
+    """SIGINT, then SIGKILL after 30 s (a launched node)."""
     import signal
     if p.poll() is None:
         p.send_signal(signal.SIGINT)
@@ -198,7 +199,7 @@ def measure_startup(repeats: int, cold: bool) -> list[float]:
             p = _launch(ns, [], env)
             ok = cli.spin_until(lambda: cli.odom_n > 0, 120)
             out.append(cli.odom_t[0] - t0 if ok else float("nan"))
-            _stop(p)
+            stop_process(p)
         finally:
             cli.close()
             if td is not None:
@@ -228,7 +229,7 @@ def measure_lockstep(n_step: int = 500, n_loop: int = 3000) -> dict:
         res.update({"lockstep_step_ms_p50": _pct(rt_ms, 50), "lockstep_step_ms_p90": _pct(rt_ms, 90),
                     "lockstep_step_ms_p99": _pct(rt_ms, 99)})
     finally:
-        _stop(p)
+        stop_process(p)
         cli.close()
     ns = f"/bench_loop_{os.getpid()}"
     cli = Client(ns)
@@ -253,7 +254,7 @@ def measure_lockstep(n_step: int = 500, n_loop: int = 3000) -> dict:
         res.update({"lockstep_rtf_1khz": n_loop * 1e-3 / wall, "lockstep_loop_ms_p50": _pct(per_ms, 50),
                     "lockstep_loop_ms_p99": _pct(per_ms, 99), "lockstep_loop_steps": n_loop})
     finally:
-        _stop(p)
+        stop_process(p)
         cli.close()
     return res
 

@@ -238,8 +238,7 @@ def _talker_main(argv: list[str]) -> int:
 
 # ---------------------------------------------------------------------------------- listener
 def one_start(role: str, k: int, prewait: float = 0.3, delay: float = 0.0) -> dict[str, float]:
-    import signal
-    from node import Client                          # benchmarks/node.py's listener
+    from node import Client, stop_process            # benchmarks/node.py's listener and stop
     ns = f"/tl_{role}_{os.getpid()}_{k}"
     cli = Client(ns)
     sub = next(iter(cli.node.subscriptions))
@@ -276,12 +275,7 @@ def one_start(role: str, k: int, prewait: float = 0.3, delay: float = 0.0) -> di
         if ok:
             stamps["first_receipt"] = cli.odom_t[0] - time.perf_counter() + time.monotonic()
         time.sleep(0.2)
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-        try:
-            p.wait(30)
-        except subprocess.TimeoutExpired:
-            p.kill()
+        stop_process(p)
         th.join(2)
     finally:
         cli.close()
