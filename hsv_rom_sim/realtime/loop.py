@@ -129,6 +129,7 @@ class Stepper:
         row[c["fins"]] = sim.fins
         row[c["fin_rate"]] = sim.fin_rate
         row[c["cmd"]] = cmd
+        row[c["xdot"]] = sim.state_rate()
         sh.ring_seq[slot] = idx
         ctl = sh.ctl
         ctl[S.HEAD] = idx

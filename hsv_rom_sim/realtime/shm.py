@@ -102,13 +102,16 @@ class Layout:
 
     @property
     def width(self) -> int:
-        return HEADER_COLS + self.n + 3 * self.m
+        return HEADER_COLS + 2 * self.n + 3 * self.m
 
     @property
     def cols(self) -> dict[str, slice]:
+        """Ring row columns after the header: x (n), fins, fin_rate, cmd (m each) and xdot (n),
+        the state rates at (x, fins) with the air of the step taken (the IMU's specific force)."""
         n, m, h = self.n, self.m, HEADER_COLS
         return {"x": slice(h, h + n), "fins": slice(h + n, h + n + m),
-                "fin_rate": slice(h + n + m, h + n + 2 * m), "cmd": slice(h + n + 2 * m, h + n + 3 * m)}
+                "fin_rate": slice(h + n + m, h + n + 2 * m), "cmd": slice(h + n + 2 * m, h + n + 3 * m),
+                "xdot": slice(h + n + 3 * m, h + 2 * n + 3 * m)}
 
     def _sizes(self) -> list[tuple[str, Any, tuple[int, ...]]]:
         return [("ctl", np.int64, (CTL_LEN,)), ("ring_seq", np.int64, (self.ring_size,)),

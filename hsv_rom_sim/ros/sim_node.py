@@ -383,9 +383,8 @@ class SimNode(SimServices, Node):
     def _publish_record(self, row: np.ndarray) -> None:
         c = self.cols
         x, fins, fin_rate = row[c["x"]], row[c["fins"]], row[c["fin_rate"]]
+        xdot = row[c["xdot"]]          # the stepper's rates at (x, fins), in the step's air
         now = time.time_ns()
-        with np.errstate(all="ignore"):
-            xdot = self.dyn.rate(np.array(x), np.array(fins))
         a = state_arrays(x, xdot, fins, fin_rate, self.rigid_idx, self.cfg.frame_convention, self.g)
         if a is None:                  # the last line of defence: no NaN or Inf leaves the node
             self._nonfinite += 1

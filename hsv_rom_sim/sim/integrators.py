@@ -244,6 +244,9 @@ class FixedStepSim:
         self.t = 0.0
         self.status = StepStatus.OK
         self._air_k: np.ndarray | None = None       # the air row of the pending step (k)
+        self._air_last: np.ndarray | None = None    # ... and of the last step taken (None at t = 0)
+        if self._rec_air is not None:
+            self._rec_air[:] = 0.0                  # state_rate at t = 0: still air
         if self.air is not None:
             self.air.restart()
         if self.envelope is not None:
@@ -277,6 +280,16 @@ class FixedStepSim:
             return self._take(x, fins, (fins - self.fins) / dt, None, 0)
         st = env.status(x, fins)
         return self._take(x, fins, (fins - self.fins) / dt, st, int(np.count_nonzero(st)))
+
+    def state_rate(self) -> np.ndarray:
+        """x_dot (n,) at the current (x, fins) by the dynamics this run steps: its compiled record
+        (with the air and vehicle it holds) or its rates, in the air of the last step taken."""
+        if self._rec is not None:
+            from ..rom.kernels import rate_point
+            return rate_point(self._rec, self.x, self.fins)
+        if self.air is not None and self._air_last is not None:
+            return self._rates_air(self.x[None, :], self.fins[None, :], air=self._air_last[None, :])[0]
+        return np.asarray(self.rate(self.x, self.fins), dtype=float)
 
     def _pending_air(self) -> np.ndarray | None:
         """The air row (9,) of step k (drawn once per step index: a held or diverged step that is
@@ -343,7 +356,7 @@ class FixedStepSim:
         self.fin_rate = fin_rate
         self.x = x
         self.fins = fins
-        self._air_k = None
+        self._air_last, self._air_k = self._air_k, None
         self.k += 1
         self.t = self.k * self.dt
         self.status = status

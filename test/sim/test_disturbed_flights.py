@@ -10,7 +10,7 @@ from hsv_rom_sim.plants.flow import VehicleDispersion
 from hsv_rom_sim.rom.model_file import envelope_model_path, load_model, paper_model_path
 from hsv_rom_sim.sim.air import AirSource, AirSpec, air_spec_from_config, reference_of
 from hsv_rom_sim.sim.dynamics import PlantDynamics, RomDynamics
-from hsv_rom_sim.sim.integrators import simulate_rk4, simulate_rk4_batch
+from hsv_rom_sim.sim.integrators import FixedStepSim, simulate_rk4, simulate_rk4_batch
 from hsv_rom_sim.sim.suite_metrics import FlightEnvelope, score
 
 DT = 1e-3
@@ -147,3 +147,23 @@ def test_the_compiled_step_in_moving_air_equals_the_numpy_rates_and_leaves_the_m
     scale = np.maximum(np.abs(b.x).max(0), 1e-30)
     assert np.max(np.abs(a.x - b.x) / scale) < 1e-9
     assert not rom.compiled.air.any()
+
+
+def test_the_state_rate_a_run_reports_is_in_the_air_of_its_last_step(rom):
+    """FixedStepSim.state_rate (what the stepping process records for the IMU's specific force)
+    is the rates at (x, fins) in the air of the step just taken: during a 5-m/s vertical gust it
+    equals the numpy model's rates with that air row (to rounding) and not the still-air ones."""
+    spec = air_spec_from_config(gusts=["w,5.0,150,0.0"])
+    x0, u0 = rom.trim
+    src = AirSource(spec, reference_of(rom), DT)
+    sim = FixedStepSim(rom, DT, x0, u0, air=src)
+    rows = AirSource(spec, reference_of(rom), DT)
+    np.testing.assert_allclose(sim.state_rate(), rom.model.rates_numpy(x0[None], u0[None])[0], rtol=1e-12, atol=1e-12)
+    for _ in range(40):                                        # 40 ms into the gust
+        a = rows.at_step()[0]
+        sim.step(u0)
+    in_air = rom.model.rates_numpy(sim.x[None], sim.fins[None], air=a[None])[0]
+    still = rom.model.rates_numpy(sim.x[None], sim.fins[None])[0]
+    r = sim.state_rate()
+    np.testing.assert_allclose(r, in_air, rtol=1e-10, atol=1e-10)
+    assert abs(r[2] - still[2]) > 1e3 * abs(r[2] - in_air[2]) + 1e-3     # w' feels the gust
