@@ -90,6 +90,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..control.config import AUTOPILOT_PARAMETERS, DESIGN_PARAMETERS
 from ..util.units import USER_UNITS
 from ..util.validate import Field, check_fields
 from ..util.yamlio import read_config
@@ -313,21 +314,15 @@ FIELDS: tuple[Field, ...] = (
           "loop's gyro feedback (rate_source: imu)", optional=True),
 )
 
-#: The fields of ``closed_loop:`` (the autopilot's design as autopilot_node's parameters).
+#: The fields of ``closed_loop:`` (the autopilot's design: autopilot_node's own parameters).
 CLOSED_LOOP_FIELDS: tuple[Field, ...] = (
     Field("steps", "str_list", None, "attitude steps 'axis,t_on_s,t_off_s,amplitude_deg'"),
     Field("duration_s", "float", None, "flight time", lo=0.0, lo_open=True, hi=3600.0, unit="s"),
     Field("control_every", "int", 5, "a new command every k steps, held between", lo=1),
     Field("rate_source", "str", "odometry", "rate feedback from the odometry (truth) or the gyro",
           choices=("odometry", "imu")),
-    Field("frame_convention", "str", "enu", "the odometry's convention (sim_node's frame_convention)",
-          choices=("enu", "ned")),
-    Field("fin_limit_deg", "float", 5.0, "fins clipped to trim +- this", lo=0.0, lo_open=True, hi=30.0, unit="deg"),
-    Field("pitch_yaw_omega_rad_s", "float", 8.0, "pitch and yaw closed-loop frequency", lo=0.1, hi=100.0),
-    Field("pitch_yaw_zeta", "float", 0.7, "pitch and yaw closed-loop damping", lo=0.05, hi=2.0),
-    Field("integral_pole_rad_s", "float", 2.0, "the attitude integrators' pole", lo=0.01, hi=50.0),
-    Field("roll_omega_rad_s", "float", 5.0, "roll closed-loop frequency", lo=0.1, hi=100.0),
-    Field("roll_zeta", "float", 0.7, "roll closed-loop damping", lo=0.05, hi=2.0),
+    *(p for p in AUTOPILOT_PARAMETERS if p.name == "frame_convention"),
+    *DESIGN_PARAMETERS,
 )
 
 #: The fields of ``executor:``.

@@ -222,10 +222,10 @@ def flight_plan(cfg: Any, dyn: Any, samples: Mapping[str, np.ndarray], n_runs: i
     n_steps, dt = plan_steps(cfg, u0)
     cl = getattr(cfg, "closed_loop", None)
     if cl:
-        from ..control.autopilot import AutopilotDesign, gains_for
+        from ..control.autopilot import gains_for
         from ..control.closed_loop import AutopilotLoop, parse_steps
-        design = AutopilotDesign(cl["pitch_yaw_omega_rad_s"], cl["pitch_yaw_zeta"], cl["integral_pole_rad_s"],
-                                 cl["roll_omega_rad_s"], cl["roll_zeta"], np.radians(cl["fin_limit_deg"]))
+        from ..control.config import design_of
+        design = design_of(cl)
         seeds = np.zeros(n_runs, dtype=np.int64) if sensor_seeds is None else np.asarray(sensor_seeds)
         loop = AutopilotLoop(dyn.state_names, gains_for(dyn, design), parse_steps(list(cl["steps"]),
                              "closed_loop.steps"), dt, n_runs, int(cl["control_every"]), cl["frame_convention"],

@@ -9,7 +9,8 @@ from ..util.validate import ConfigError, check_fields
 from .autopilot import AutopilotDesign
 from .closed_loop import AttitudeStep, parse_steps
 
-__all__ = ["AUTOPILOT_PARAMETERS", "AutopilotConfig", "validate_autopilot_config", "RATE_SOURCES"]
+__all__ = ["AUTOPILOT_PARAMETERS", "AutopilotConfig", "validate_autopilot_config", "RATE_SOURCES",
+           "DESIGN_PARAMETERS", "design_of"]
 
 _FIX = "the gains and the subscriptions are made at start-up"
 #: ``rate_source`` choices: ``source`` follows ``source`` (the attitude's message).
@@ -72,9 +73,21 @@ class AutopilotConfig:
     control_every: int
 
 
+#: The design parameters of the table (closed-loop campaigns declare the same fields).
+DESIGN_PARAMETERS: tuple[Param, ...] = tuple(p for p in AUTOPILOT_PARAMETERS if p.name in (
+    "fin_limit_deg", "pitch_yaw_omega_rad_s", "pitch_yaw_zeta", "integral_pole_rad_s", "roll_omega_rad_s",
+    "roll_zeta"))
+
+
+def design_of(v: Mapping[str, Any]) -> AutopilotDesign:
+    """The :class:`AutopilotDesign` of checked values of :data:`DESIGN_PARAMETERS` (fin limit in deg)."""
+    import math
+    return AutopilotDesign(v["pitch_yaw_omega_rad_s"], v["pitch_yaw_zeta"], v["integral_pole_rad_s"],
+                           v["roll_omega_rad_s"], v["roll_zeta"], math.radians(v["fin_limit_deg"]))
+
+
 def validate_autopilot_config(raw: Mapping[str, Any]) -> AutopilotConfig:
     """Check every parameter (errors name it and the range) and the combinations."""
-    import math
     v = check_fields(AUTOPILOT_PARAMETERS, dict(raw))
     try:
         steps = parse_steps(v["attitude_steps"])
@@ -85,8 +98,7 @@ def validate_autopilot_config(raw: Mapping[str, Any]) -> AutopilotConfig:
     if v["lockstep"] and (every < 1 or abs(ratio - every) > 1e-9 * ratio):
         raise ConfigError(f"rate_hz: must divide sim_step_rate_hz={v['sim_step_rate_hz']:g} in lockstep, "
                           f"got {v['rate_hz']:g}")
-    design = AutopilotDesign(v["pitch_yaw_omega_rad_s"], v["pitch_yaw_zeta"], v["integral_pole_rad_s"],
-                             v["roll_omega_rad_s"], v["roll_zeta"], math.radians(v["fin_limit_deg"]))
+    design = design_of(v)
     rate_source = v["source"] if v["rate_source"] == "source" else v["rate_source"]
     return AutopilotConfig(v["model_path"], v["rate_hz"], v["source"], rate_source, v["frame_convention"],
                            v["lockstep"], v["sim_step_rate_hz"], tuple(steps), v["duration_s"], design,
