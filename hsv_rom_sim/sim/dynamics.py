@@ -117,13 +117,11 @@ class PlantDynamics:
 
     def rates(self, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
               vehicle: Any = None) -> np.ndarray:
-        X, U = np.atleast_2d(X), np.atleast_2d(U)
+        # only what is given is passed on: a plain Plant's f(X, U) takes neither
+        kw: dict[str, Any] = {} if air is None else {"air": np.atleast_2d(air)}
         if vehicle is not None:
-            return self.plant.f(X, U, air=None if air is None else np.atleast_2d(air),  # type: ignore[call-arg]
-                                vehicle=vehicle)
-        if air is None:
-            return self.plant.f(X, U)
-        return self.plant.f(X, U, air=np.atleast_2d(air))  # type: ignore[call-arg]
+            kw["vehicle"] = vehicle
+        return self.plant.f(np.atleast_2d(X), np.atleast_2d(U), **kw)
 
     def rate(self, x: np.ndarray, u: np.ndarray, air: np.ndarray | None = None) -> np.ndarray:
         if air is None:

@@ -202,9 +202,7 @@ class FixedStepSim:
         #: in moving air: the batched rates with ``air=`` (single-point fast paths take no air)
         self._rates_air: Any = _rate_of(rate, batched=True) if self.air is not None else None
         self._rec = compiled_rate(rate)            # the whole step in one compiled call
-        if vehicle is not None:
-            if vehicle.n_runs not in (None, 1):
-                raise ValueError(f"vehicle: one vehicle for one trajectory, got {vehicle.n_runs}")
+        if vehicle is not None:                    # (vehicle_rates checks it is one vehicle)
             vrates = vehicle_rates(rate, _rate_of(rate, batched=True), vehicle, 1)
             self.rate = lambda x, u: vrates(x[None, :], u[None, :])[0]
             if self.air is not None:
