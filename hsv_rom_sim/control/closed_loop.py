@@ -122,7 +122,7 @@ class AutopilotLoop:
 
     ``steps``: the attitude steps of every run, or with ``per_run_steps`` one list per run.
     ``u_start`` (m,): the command before the first control step (default the gains' trim).
-    ``keep_gyro``: keep every sample (``gyro_samples`` (K+1, N, 3)) for K+1 states.
+    ``keep_gyro``: keep the first ``keep_gyro`` gyro samples in ``gyro.out`` (keep_gyro, N, 3).
     Used by :func:`fly_closed_loop`, the manoeuvre suite (sim/suite.py) and closed-loop campaigns
     (campaign/flight.py), so one law and one sampling convention serve all three.
     """
