@@ -99,8 +99,7 @@ class VehicleDispersion:
 
     def __post_init__(self) -> None:
         runs: set[int] = set()
-        for name, ndim, width in (("mass_scale", 0, None), ("inertia_scale", 1, 3), ("cg_offset_m", 1, 3),
-                                  ("coeff_scale", 1, None), ("coeff_bias", 1, None)):
+        for name, ndim, width in _VEHICLE_FIELDS:
             try:
                 a = np.array(getattr(self, name), dtype=float)
             except (TypeError, ValueError):
@@ -112,7 +111,7 @@ class VehicleDispersion:
                 raise ValueError(f"vehicle.{name}: must be finite, got {a.tolist()}")
             if name in ("mass_scale", "inertia_scale") and np.any(a <= 0):
                 raise ValueError(f"vehicle.{name}: must be > 0, got {a.tolist()}")
-            if a.ndim == ndim + 1 and a.size:
+            if _per_run(a, ndim):
                 runs.add(a.shape[0])
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -125,10 +124,9 @@ class VehicleDispersion:
     @property
     def n_runs(self) -> int | None:
         """N when a field has a run axis, else None (one vehicle for every row)."""
-        for name, ndim in (("mass_scale", 0), ("inertia_scale", 1), ("cg_offset_m", 1),
-                           ("coeff_scale", 1), ("coeff_bias", 1)):
+        for name, ndim, _ in _VEHICLE_FIELDS:
             a = getattr(self, name)
-            if a.ndim == ndim + 1 and a.size:
+            if _per_run(a, ndim):
                 return int(a.shape[0])
         return None
 
@@ -136,12 +134,8 @@ class VehicleDispersion:
         """The vehicles of runs ``idx`` (a slice or indexes) of a batch; one vehicle is itself."""
         if self.n_runs is None:
             return self
-
-        def pick(a: np.ndarray, ndim: int) -> np.ndarray:
-            return a[idx] if a.ndim == ndim + 1 and a.size else a
-        return VehicleDispersion(pick(self.mass_scale, 0), pick(self.inertia_scale, 1),
-                                 pick(self.cg_offset_m, 1), pick(self.coeff_scale, 1),
-                                 pick(self.coeff_bias, 1))
+        return VehicleDispersion(*(getattr(self, name)[idx] if _per_run(getattr(self, name), ndim)
+                                   else getattr(self, name) for name, ndim, _ in _VEHICLE_FIELDS))
 
     @property
     def has_coefficients(self) -> bool:
@@ -151,12 +145,15 @@ class VehicleDispersion:
     def has_cg_offset(self) -> bool:
         return bool(np.any(self.cg_offset_m != 0))
 
-    @property
-    def is_nominal(self) -> bool:
-        """Every factor 1 and every offset and bias 0 (the nominal vehicle's numbers)."""
-        return bool(np.all(self.mass_scale == 1) and np.all(self.inertia_scale == 1)
-                    and not self.has_cg_offset and np.all(self.coeff_scale == 1)
-                    and np.all(self.coeff_bias == 0))
+
+#: VehicleDispersion's fields in order: (name, dimensions of one vehicle's value, its width or None).
+_VEHICLE_FIELDS = (("mass_scale", 0, None), ("inertia_scale", 1, 3), ("cg_offset_m", 1, 3),
+                   ("coeff_scale", 1, None), ("coeff_bias", 1, None))
+
+
+def _per_run(a: np.ndarray, ndim: int) -> bool:
+    """Whether a field's array carries a run axis (one more dimension than one vehicle's)."""
+    return a.ndim == ndim + 1 and a.size > 0
 
 
 class FlowPhysics(ABC):
