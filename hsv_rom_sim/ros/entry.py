@@ -36,7 +36,10 @@ def stop_requested() -> bool:
 
 def quiet_signals() -> None:
     """SIGINT/SIGTERM only note a stop (:func:`stop_requested`), installed before the imports and
-    again by sim_node's main; the node exits with code 0 at its next safe point, no traceback."""
+    again by sim_node's main; the node exits with code 0 at its next safe point, no traceback.
+    rclpy is initialised without its own handlers (``SignalHandlerOptions.NO``): they would shut
+    the context down under whatever runs at that moment (a half-built executor then prints a
+    traceback from its ``__del__``); the node shuts it down itself once it has stopped."""
     signal.signal(signal.SIGINT, _quiet)
     signal.signal(signal.SIGTERM, _quiet)
 
@@ -55,8 +58,9 @@ def early_participant(args: list[str]) -> Any:
     remappings), destroyed once sim_node exists. None if rclpy fails here: main then reports."""
     import os
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         return rclpy.create_node(f"_sim_node_boot_{os.getpid()}", use_global_arguments=False,
                                  start_parameter_services=False, enable_rosout=False)
     except Exception:   # noqa: BLE001 - main's own rclpy.init says what is wrong

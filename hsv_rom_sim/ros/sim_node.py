@@ -58,6 +58,7 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult  # noqa: E402
 from rclpy.clock import Clock as RosClock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -555,7 +556,8 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
         if stepper is None:              # first: its imports (numpy, the compiled step) overlap ours
             stepper = spawn_stepper()
         if boot is None:
-            rclpy.init(args=list(args) if args is not None else sys.argv)
+            rclpy.init(args=list(args) if args is not None else sys.argv,
+                       signal_handler_options=SignalHandlerOptions.NO)   # ours note a stop (entry.py)
         if stop_requested():
             raise KeyboardInterrupt
         try:
@@ -569,6 +571,8 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
             rclpy.logging.get_logger("sim_node").error(str(exc))
             return 2
         except StartupError as exc:
+            if stop_requested():         # the stop's signal reached the stepper too (a SIGTERM to
+                raise KeyboardInterrupt from None   # the process group): a stop, not a failure
             rclpy.logging.get_logger("sim_node").error(str(exc))
             return 4
         ex = SingleThreadedExecutor()
@@ -582,7 +586,8 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
     except Exception:   # noqa: BLE001
         if rclpy.ok():
             raise
-        # SIGINT/SIGTERM shut the context down under a running callback or the set-up: a normal stop
+        # the context was shut down under a running callback or the set-up (by a caller of main or
+        # an embedding library: rclpy.init here installs no handler of its own): a normal stop
     finally:
         if node is not None:
             code = node.close()

@@ -254,9 +254,10 @@ def test_the_warning_was_logged_once(node):
 
 
 @pytest.mark.parametrize("after_s", [0.5, 1.0, 2.0, 4.0])
-@pytest.mark.parametrize("how", ["sigint", "ctrl-c", "sigterm"])
+@pytest.mark.parametrize("how", ["sigint", "ctrl-c", "sigterm", "group-sigterm"])
 def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s, how):
-    """SIGINT to the node, SIGINT to its process group (a terminal's Ctrl-C) and SIGTERM, at
+    """SIGINT to the node, SIGINT to its process group (a terminal's Ctrl-C), SIGTERM to the
+    node and to its group (a service manager stopping it: the stepping process gets it too), at
     0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run)."""
     import sys
     script = os.path.join(os.path.dirname(sys.executable), "sim_node")
@@ -265,8 +266,8 @@ def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s,
             continue
         p = start_node([], exe=exe, ns=unique_ns("sig"))
         time.sleep(after_s)
-        if how == "ctrl-c":
-            os.killpg(p.pid, signal.SIGINT)
+        if how in ("ctrl-c", "group-sigterm"):
+            os.killpg(p.pid, signal.SIGINT if how == "ctrl-c" else signal.SIGTERM)
         else:
             p.send_signal(signal.SIGINT if how == "sigint" else signal.SIGTERM)
         try:
