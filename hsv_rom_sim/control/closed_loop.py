@@ -21,6 +21,7 @@ end), axis phi (roll), theta (pitch, about the trim attitude) or psi (yaw); seve
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -35,7 +36,7 @@ from .autopilot import Autopilot, AutopilotGains
 from ..util.validate import csv_items
 
 __all__ = ["AttitudeStep", "parse_steps", "references", "measured_rigid_state", "ClosedLoopFlight",
-           "fly_closed_loop", "AutopilotLoop", "AXES", "RATE_SOURCES"]
+           "fly_closed_loop", "fly_steps", "AutopilotLoop", "AXES", "RATE_SOURCES"]
 
 AXES = ("phi", "theta", "psi")
 #: Where fly_closed_loop's rate feedback comes from: the odometry (truth) or the measured gyro.
@@ -190,18 +191,7 @@ def fly_closed_loop(dyn: Any, gains: AutopilotGains, steps: Sequence[AttitudeSte
     X = np.empty((K + 1, x_start.size))
     F = np.empty((K + 1, ut.size))
     C = np.empty((K, ut.size))
-    X[0], F[0] = sim.x, sim.fins
-    status = StepStatus.OK
-    k = 0
-    for k in range(K):
-        cmd = loop.command(k, sim.x[None])[0]
-        C[k] = cmd
-        status = sim.step(cmd)
-        if status in (StepStatus.DIVERGED, StepStatus.HELD, StepStatus.STOPPED):
-            break
-        X[k + 1], F[k + 1] = sim.x, sim.fins
-    else:
-        k = K
+    status, k, _ = fly_steps(loop, sim, K, X, F, C)
     n = k + 1
     if n == K + 1:
         loop.last_state(K, X[K][None])
@@ -209,6 +199,41 @@ def fly_closed_loop(dyn: Any, gains: AutopilotGains, steps: Sequence[AttitudeSte
     g = loop.gyro
     return ClosedLoopFlight(t, X[:n], F[:n], C[: n - 1], references(steps, t), status,
                             g.out[:n, 0] if g is not None and g.out is not None else None)
+
+
+def fly_steps(loop: AutopilotLoop, sim: FixedStepSim, K: int, X: np.ndarray, F: np.ndarray,
+              C: np.ndarray) -> tuple[StepStatus, int, float]:
+    """K steps of one run's loop on ``sim`` from its state (row 0 of X (K+1, n), F (K+1, m)):
+    the states and fins after each step in rows 1.., the commands in C (K, m). Returns the ending
+    status, the steps taken and the wall time [s] of the fixed steps alone (the autopilot's
+    excluded). The command holds between control steps, so without a per-step gyro the steps to
+    the next control step are one :meth:`FixedStepSim.run` (one compiled call for a compiled
+    model: the same arithmetic as step by step)."""
+    X[0], F[0] = sim.x, sim.fins
+    every = loop.every if loop.gyro is None else 1
+    perf = time.perf_counter
+    step_s = 0.0
+    status = StepStatus.OK
+    k = 0
+    while k < K:
+        C[k] = loop.command(k, sim.x[None])[0]
+        if every == 1:
+            t0 = perf()
+            status = sim.step(C[k])
+            step_s += perf() - t0
+            taken = 0 if status in (StepStatus.DIVERGED, StepStatus.HELD) else 1
+            if taken:
+                X[k + 1], F[k + 1] = sim.x, sim.fins
+        else:
+            n = min(every - k % every, K - k)          # to the next control step
+            C[k + 1:k + n] = C[k]
+            t0 = perf()
+            status, taken = sim.run(C[k:k + n], X[k:k + n + 1], F[k:k + n + 1])
+            step_s += perf() - t0
+        k += taken
+        if status in (StepStatus.DIVERGED, StepStatus.HELD, StepStatus.STOPPED):
+            break
+    return status, k, step_s
 
 
 class _Gyro:

@@ -279,6 +279,41 @@ class FixedStepSim:
         st = env.status(x, fins)
         return self._take(x, fins, (fins - self.fins) / dt, st, int(np.count_nonzero(st)))
 
+    def run(self, cmds: np.ndarray, X: np.ndarray | None = None, F: np.ndarray | None = None,
+            FR: np.ndarray | None = None) -> tuple[StepStatus, int]:
+        """Steps with the command rows ``cmds`` (K, m) [rad] in order, until a step is held,
+        stopped or diverges. Rows 1.. of X (K+1, n), F and FR (K+1, m) receive the state, fins and
+        fin rates after each step taken (row 0: before; None: not kept). Returns (status, steps
+        taken): the ending step's status (HELD, DIVERGED: not taken; STOPPED: taken), else
+        OUTSIDE when a step left the envelope, else OK. A compiled model without an envelope or
+        air takes them in one compiled call (sim/kernels.run: :meth:`step`'s arithmetic)."""
+        cmds = np.ascontiguousarray(cmds, dtype=float)
+        K, n, m = cmds.shape[0], self.x.size, self.fins.size
+        X = np.empty((K + 1, n)) if X is None else X
+        F = np.empty((K + 1, m)) if F is None else F
+        FR = np.empty((K + 1, m)) if FR is None else FR
+        X[0], F[0], FR[0] = self.x, self.fins, self.fin_rate
+        if self._rec is not None and self.envelope is None and self.air is None:
+            from .kernels import run
+            k = run(self._rec, self._params(), self.x, self.fins, cmds, X, F, FR)
+            if k:
+                self.x, self.fins, self.fin_rate = X[k].copy(), F[k].copy(), FR[k].copy()
+                self.k += k
+                self.t = self.k * self.dt
+            self.status = StepStatus.OK if k == K else StepStatus.DIVERGED
+            return self.status, k
+        status = StepStatus.OK
+        for k in range(K):
+            st = self.step(cmds[k])
+            if st in (StepStatus.HELD, StepStatus.DIVERGED):
+                return st, k
+            X[k + 1], F[k + 1], FR[k + 1] = self.x, self.fins, self.fin_rate
+            if st == StepStatus.STOPPED:
+                return st, k + 1
+            if st == StepStatus.OUTSIDE:
+                status = st
+        return status, K
+
     def state_rate(self) -> np.ndarray:
         """x_dot (n,) at the current (x, fins) by the dynamics this run steps: its compiled record
         (with the air and vehicle it holds) or its rates, in the air of the last step taken."""
@@ -421,38 +456,11 @@ def simulate_rk4(dyn: Any, x0: np.ndarray, schedule: Any, dt: float, t_final: fl
     sim = FixedStepSim(dyn, dt, x0, fins0, actuator, envelope, air, vehicle)
     X = np.empty((K + 1, x0.size))
     F = np.empty((K + 1, fins0.size))
-    FR = np.zeros((K + 1, fins0.size))
-    X[0], F[0] = sim.x, sim.fins
-    rec = compiled_rate(dyn) if vehicle is None else sim.compiled_record
-    if rec is not None and envelope is None and sim.air is None:
-        # a compiled model runs the whole loop in one call: the same actuator and RK4 arithmetic
-        # as FixedStepSim.step, step for step (sim/kernels.py)
-        from .kernels import run
-        k = run(rec, step_params(actuator, None, sim.dt, x0.size, fins0.size), sim.x, sim.fins,
-                np.ascontiguousarray(cmds, dtype=float), X, F, FR)
-        n = k + 1
-        return Trajectory(t=np.arange(n) * dt, x=X[:n], fins=F[:n], cmd=cmds[:n - 1],
-                          fin_rate=FR[:n], status=StepStatus.OK if k == K else StepStatus.DIVERGED,
-                          info={"dt": dt, "steps": k})
-    status = StepStatus.OK
-    k = 0
-    for k in range(K):
-        st = sim.step(cmds[k])
-        if st in (StepStatus.HELD, StepStatus.DIVERGED):
-            status = st
-            break
-        X[k + 1], F[k + 1], FR[k + 1] = sim.x, sim.fins, sim.fin_rate
-        if st == StepStatus.STOPPED:
-            status = st
-            k += 1
-            break
-        if st == StepStatus.OUTSIDE:
-            status = st
-    else:
-        k = K
-    n = sim.k + 1
+    FR = np.empty((K + 1, fins0.size))
+    status, k = sim.run(cmds, X, F, FR)
+    n = k + 1
     return Trajectory(t=np.arange(n) * dt, x=X[:n], fins=F[:n], cmd=cmds[:n - 1], fin_rate=FR[:n],
-                      status=status, info={"dt": dt, "steps": sim.k})
+                      status=status, info={"dt": dt, "steps": k})
 
 
 def simulate_rk4_batch(dyn: Any, X0: np.ndarray, schedule: Any, dt: float,

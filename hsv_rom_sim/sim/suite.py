@@ -242,8 +242,8 @@ def single_run_wall_s(dyn: Any, man: Manoeuvre, gains: Any = None, dt_s: float =
     compiled model; closed loop: the steps of :func:`control.closed_loop.fly_closed_loop`, the
     same loop, its fixed steps timed), its states (K+1, n), and the whole run's wall time
     (closed loop: with the autopilot and the odometry conversions)."""
-    from ..control.closed_loop import AutopilotLoop, parse_steps
-    from .integrators import FixedStepSim, StepStatus, simulate_rk4
+    from ..control.closed_loop import AutopilotLoop, fly_steps, parse_steps
+    from .integrators import FixedStepSim, simulate_rk4
     xt, ut = (np.asarray(a, dtype=float) for a in dyn.trim)
     if not man.closed:
         cmds = man.commands(ut, dt_s)
@@ -256,15 +256,6 @@ def single_run_wall_s(dyn: Any, man: Manoeuvre, gains: Any = None, dt_s: float =
     X = np.full((K + 1, xt.size), np.nan)
     t_all = time.perf_counter()
     sim = FixedStepSim(dyn, dt_s, xt, ut)
-    X[0] = sim.x
     loop = AutopilotLoop(dyn.state_names, gains, steps, dt_s, 1, control_every, u_start=ut)
-    step_s = 0.0
-    for k in range(K):
-        cmd = loop.command(k, sim.x[None])[0]
-        t0 = time.perf_counter()
-        st = sim.step(cmd)
-        step_s += time.perf_counter() - t0
-        if st in (StepStatus.DIVERGED, StepStatus.HELD, StepStatus.STOPPED):
-            break
-        X[k + 1] = sim.x
+    _, _, step_s = fly_steps(loop, sim, K, X, np.empty((K + 1, ut.size)), np.empty((K, ut.size)))
     return step_s, X, time.perf_counter() - t_all

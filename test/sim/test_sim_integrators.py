@@ -151,3 +151,32 @@ def test_bad_dt_names_the_field():
         FixedStepSim(lambda x, u: x, -1.0, np.zeros(1), np.zeros(1))
     with pytest.raises(ValueError, match="t_final"):
         simulate_rk4(lambda x, u: x, np.zeros(1), None, 0.1, t_final=math.nan, fins0=[0.0])
+
+
+def test_run_in_blocks_equals_step_by_step_bit_for_bit():
+    """FixedStepSim.run (one compiled call per block for a compiled model, as fly_closed_loop
+    takes the steps between two control steps) leaves the same bits as step() one at a time."""
+    from hsv_rom_sim.sim.dynamics import load_dynamics
+    dyn = load_dynamics({"kind": "rom", "model_path": "envelope"})
+    xt, ut = (np.asarray(a, dtype=float) for a in dyn.trim)
+    K = 200
+    t = np.arange(K) * 1e-3
+    cmds = ut + np.radians(1.0) * np.outer(np.sin(2 * np.pi * 3 * t), [1.0, -1.0, 0.5, 0.0])
+    one = FixedStepSim(dyn, 1e-3, xt, ut)
+    X1 = [one.x]
+    for c in cmds:
+        assert one.step(c) == StepStatus.OK
+        X1.append(one.x)
+    blocks = FixedStepSim(dyn, 1e-3, xt, ut)
+    X = np.empty((K + 1, xt.size))
+    F = np.empty((K + 1, ut.size))
+    k = 0
+    for n in (1, 5, 7, 37, 150):
+        status, taken = blocks.run(cmds[k:k + n], X[k:k + n + 1], F[k:k + n + 1])
+        assert (status, taken) == (StepStatus.OK, n)
+        k += n
+    assert k == K and blocks.k == one.k == K and blocks.t == one.t
+    np.testing.assert_array_equal(X, np.array(X1))
+    np.testing.assert_array_equal(blocks.x, one.x)
+    np.testing.assert_array_equal(blocks.fins, one.fins)
+    np.testing.assert_array_equal(blocks.fin_rate, one.fin_rate)

@@ -48,7 +48,8 @@ VEHICLE_WIDTH = 23
 
 #: prm (12,): m, Ixx, Iyy, Izz, g, thrust, omega, zeta, M_gen, h0, S_ref, l_ref; lay (3, 4) the
 #: atmosphere layers; hmix (4, 4) the fin mix; center, inv_hw (15,) the polynomial-input map;
-#: runs0/runs1 (E, 2) feature plans (source feature, variable: rom/kernels.monomial_runs expanded),
+#: runs0/runs1 (E,) uint32 feature plans (source feature << 8 | variable: rom/kernels.monomial_runs
+#: expanded),
 #: C0/C1 (k, E) coefficients (row-major), o0/o1 (k,) the loads each class fills; feat, z, cl
 #: work buffers; air (9,) the air of the step; veh (0,) the nominal vehicle (or a packed row).
 EnvRate = namedtuple("EnvRate", ["prm", "lay", "hmix", "center", "inv_hw", "runs0", "C0", "o0",
@@ -65,10 +66,11 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
     nfeat = 1
     for outs, ex, coef in classes:
         runs, pos, E = monomial_runs(ex)
-        plan = np.zeros((E, 2), dtype=np.int64)          # the runs, one feature per row
+        if E >= 1 << 24 or ex.shape[1] > 256:
+            raise ValueError(f"envelope kernel: at most 2**24 features of 256 variables, got {E} of {ex.shape[1]}")
+        plan = np.zeros(E, dtype=np.uint32)              # the runs, one feature per entry
         for dst, src, var, ln in runs:
-            plan[dst:dst + ln, 0] = np.arange(src, src + ln)
-            plan[dst:dst + ln, 1] = var
+            plan[dst:dst + ln] = (np.arange(src, src + ln, dtype=np.uint32) << 8) | var
         Ce = np.zeros((coef.shape[0], E))
         np.add.at(Ce.T, pos, coef.T)
         parts.append((plan, np.ascontiguousarray(Ce), np.ascontiguousarray(outs, dtype=np.int64)))
@@ -83,11 +85,14 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
 with kernel_cache():
     @njit(cache=True)
     def _features(z, plan, feat):  # pragma: no cover - compiled
-        # plan (E, 2): feat[i] = z[plan[i, 1]] * feat[plan[i, 0]] (row 0: the constant 1); every
-        # monomial's suffix comes before it, so one pass in order fills them all
+        # plan (E,) uint32 source << 8 | variable: feat[i] = z[variable] * feat[source] (entry 0:
+        # the constant 1); every monomial's suffix comes before it, so one pass in order fills
+        # them all. Unsigned indexes need no negative-index fix-up: 1.35 -> 0.84 us for both
+        # classes' 1,672 features (one load, one multiply, one store each)
         feat[0] = 1.0
         for i in range(1, plan.shape[0]):
-            feat[i] = z[plan[i, 1]] * feat[plan[i, 0]]
+            c = plan[i]
+            feat[i] = z[c & np.uint32(255)] * feat[c >> np.uint32(8)]
 
     @njit(cache=True, fastmath={"reassoc", "contract"})
     def _dot(C, feat, cl, outs):  # pragma: no cover - compiled
