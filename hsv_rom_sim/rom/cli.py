@@ -74,8 +74,8 @@ def build_parser(prog: str = "train") -> argparse.ArgumentParser:
 
 
 def _yaml_value(text: str) -> Any:
-    import yaml
-    return yaml.safe_load(text)
+    from ..util.yamlio import load_yaml
+    return load_yaml(text)
 
 
 def config_from_args(args: argparse.Namespace):

@@ -28,7 +28,6 @@ from typing import Any, Sequence
 
 import numpy as np
 import rclpy
-import yaml
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -39,6 +38,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..realtime.sched import sleep_until
 from ..util.validate import Field, check_fields
+from ..util.yamlio import load_yaml
 from .args import split_ros_args
 
 __all__ = ["ManeuverConfig", "ManeuverNode", "load_config", "build_schedule", "main"]
@@ -95,7 +95,7 @@ def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None
     data: dict[str, Any] = {}
     if path:
         with open(path) as fh:
-            data = yaml.safe_load(fh) or {}
+            data = load_yaml(fh.read()) or {}
         if not isinstance(data, dict):
             raise ValueError(f"{path}: expected a mapping at the top level")
         unknown = set(data) - _KEYS

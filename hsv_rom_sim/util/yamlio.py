@@ -1,19 +1,38 @@
-"""YAML configuration files: read a mapping, refuse unknown keys with the allowed ones named."""
+"""YAML configuration files: read a mapping, refuse unknown keys with the allowed ones named.
+
+Scalars follow PyYAML's safe loader (YAML 1.1) but for one thing: a number written with an
+exponent and no decimal point (``1e-3``, ``3E+4``), a float in YAML 1.2 and in every
+programming language, reads as a float here too, not as the string YAML 1.1 makes of it.
+"""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import yaml
 
-__all__ = ["read_yaml", "read_config"]
+__all__ = ["read_yaml", "read_config", "load_yaml", "ConfigLoader"]
+
+
+class ConfigLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that also reads ``1e-3``-style numbers as floats (module docstring)."""
+
+
+ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"), list("-+0123456789"))
+
+
+def load_yaml(text: str) -> Any:
+    """The document in ``text``, as :class:`ConfigLoader` reads it."""
+    return yaml.load(text, Loader=ConfigLoader)  # noqa: S506 - a SafeLoader subclass
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """The top-level mapping of a YAML file ({} for an empty file); errors name the file."""
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text())
+        data = load_yaml(p.read_text())
     except FileNotFoundError:
         raise ValueError(f"{p}: no such file") from None
     except yaml.YAMLError as exc:
