@@ -173,17 +173,42 @@ def euler321_to_dcm(euler: np.ndarray) -> np.ndarray:
     ], axis=-2)
 
 
+def _two_term_map(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The product ``left * q * right`` of constant quaternions as a map of q (..., 4): each
+    component j is ``C[j, 0] q[A[j, 0]] + C[j, 1] q[A[j, 1]]``; returns A (4, 2), C (4, 2). Read
+    off :func:`quat_multiply` itself at the unit quaternions; for the frame changes here (entries
+    0 and +-sqrt(1/2)) it gives the nested products' bits (a test) in three array operations
+    instead of two products' thirty."""
+    M = np.stack([quat_multiply(quat_multiply(left, e), right) for e in np.eye(4)], axis=-1)
+    A = np.zeros((4, 2), dtype=np.intp)
+    C = np.zeros((4, 2))
+    for j in range(4):
+        nz = np.flatnonzero(M[j])
+        if nz.size != 2:
+            raise ValueError("_two_term_map: a component with other than two terms")
+        A[j], C[j] = nz, M[j, nz]
+    return A, C
+
+
+_ENU_FLU_OF_NED_FRD = _two_term_map(_Q_ENU_NED, _Q_FRD_FLU)
+_NED_FRD_OF_ENU_FLU = _two_term_map(quat_conjugate(_Q_ENU_NED), quat_conjugate(_Q_FRD_FLU))
+
+
+def _apply_two_term(m: tuple[np.ndarray, np.ndarray], q: np.ndarray) -> np.ndarray:
+    A, C = m
+    return C[:, 0] * q[..., A[:, 0]] + C[:, 1] * q[..., A[:, 1]]
+
+
 def ned_frd_quat_to_enu_flu(q_ned_frd: np.ndarray) -> np.ndarray:
-    """Attitude of body FRD in NED -> attitude of base_link FLU in odom ENU, (..., 4) xyzw."""
-    q = quat_multiply(quat_multiply(_Q_ENU_NED, _last4(q_ned_frd, "q_ned_frd")), _Q_FRD_FLU)
-    return quat_normalize(q)
+    """Attitude of body FRD in NED -> attitude of base_link FLU in odom ENU, (..., 4) xyzw:
+    q_enu_ned * q * q_frd_flu, normalised."""
+    return quat_normalize(_apply_two_term(_ENU_FLU_OF_NED_FRD, _last4(q_ned_frd, "q_ned_frd")))
 
 
 def enu_flu_quat_to_ned_frd(q_enu_flu: np.ndarray) -> np.ndarray:
-    """Attitude of base_link FLU in odom ENU -> attitude of body FRD in NED, (..., 4) xyzw."""
-    q = quat_multiply(quat_multiply(quat_conjugate(_Q_ENU_NED), _last4(q_enu_flu, "q_enu_flu")),
-                      quat_conjugate(_Q_FRD_FLU))
-    return quat_normalize(q)
+    """Attitude of base_link FLU in odom ENU -> attitude of body FRD in NED, (..., 4) xyzw:
+    conj(q_enu_ned) * q * conj(q_frd_flu), normalised."""
+    return quat_normalize(_apply_two_term(_NED_FRD_OF_ENU_FLU, _last4(q_enu_flu, "q_enu_flu")))
 
 
 @dataclass(frozen=True)

@@ -95,3 +95,19 @@ def test_bad_shapes_and_zero_quaternion_rejected():
 
 def test_state_names():
     assert len(cv.STATE_NAMES) == 16 and set(cv.STATE_UNITS) == set(cv.STATE_NAMES)
+
+
+def test_frame_change_quaternions_are_the_nested_products_bit_for_bit():
+    """ned_frd_quat_to_enu_flu and its inverse (a two-term map read off quat_multiply) give the
+    bits of q_enu_ned * q * q_frd_flu (and of the conjugates' product), batched and one by one."""
+    rng = np.random.default_rng(7)
+    Q = rng.standard_normal((5000, 4))
+    Q = np.concatenate([Q / np.linalg.norm(Q, axis=1, keepdims=True), np.eye(4), -np.eye(4)])
+    fwd = cv.quat_normalize(cv.quat_multiply(cv.quat_multiply(cv._Q_ENU_NED, Q), cv._Q_FRD_FLU))
+    inv = cv.quat_normalize(cv.quat_multiply(cv.quat_multiply(cv.quat_conjugate(cv._Q_ENU_NED), Q),
+                                             cv.quat_conjugate(cv._Q_FRD_FLU)))
+    np.testing.assert_array_equal(cv.ned_frd_quat_to_enu_flu(Q), fwd)
+    np.testing.assert_array_equal(cv.enu_flu_quat_to_ned_frd(Q), inv)
+    for i in range(0, Q.shape[0], 97):
+        np.testing.assert_array_equal(cv.ned_frd_quat_to_enu_flu(Q[i]), fwd[i])
+        np.testing.assert_array_equal(cv.enu_flu_quat_to_ned_frd(Q[i]), inv[i])
