@@ -407,7 +407,12 @@ class SimNode(SimServices, Node):
         self._last_t = float(row[S.C_T])
 
     def _send(self, pub: Any, msg: Any, now_ns: int) -> None:
-        # under the lock close() takes to finish the bag: what is published is recorded
+        # nobody subscribed and nothing recording: no serialization (20-35 us a message in rclpy,
+        # the largest part of a lockstep step's node time); the publishers are volatile, so no
+        # late subscriber is owed the message. Else under the lock close() takes to finish the
+        # bag: what is published is recorded
+        if self.recorder is None and pub.get_subscription_count() == 0:
+            return
         data = cdr_bytes(msg)
         with self._send_lock:
             pub.publish(data)
