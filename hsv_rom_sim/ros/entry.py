@@ -13,7 +13,7 @@ from __future__ import annotations
 import signal
 from typing import Any
 
-__all__ = ["sim_node", "quiet_signals", "early_stepper", "early_participant", "stop_requested"]
+__all__ = ["sim_node", "quiet_signals", "early_stepper", "early_participant", "stop_requested", "init_rclpy"]
 
 #: the signal that asked the node to stop while it was still importing (0: none)
 _STOPPED_BY = [0]
@@ -44,6 +44,13 @@ def quiet_signals() -> None:
     signal.signal(signal.SIGTERM, _quiet)
 
 
+def init_rclpy(args: list[str]) -> None:
+    """``rclpy.init`` without rclpy's own signal handlers (see :func:`quiet_signals`)."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+
 def early_stepper() -> Any:
     """A stepping process standing by for its configuration (realtime/spawn.py)."""
     from ..realtime.spawn import spawn_stepper
@@ -58,9 +65,8 @@ def early_participant(args: list[str]) -> Any:
     remappings), destroyed once sim_node exists. None if rclpy fails here: main then reports."""
     import os
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
     try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        init_rclpy(args)
         return rclpy.create_node(f"_sim_node_boot_{os.getpid()}", use_global_arguments=False,
                                  start_parameter_services=False, enable_rosout=False)
     except Exception:   # noqa: BLE001 - main's own rclpy.init says what is wrong

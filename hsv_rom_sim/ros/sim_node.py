@@ -58,7 +58,6 @@ from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult  # noqa: E402
 from rclpy.clock import Clock as RosClock, ClockType  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -73,7 +72,7 @@ from ..frames import RIGID_STATE_NAMES as RIGID  # noqa: E402
 from ..realtime import shm as S  # noqa: E402
 from ..realtime.process import wait_ready  # noqa: E402
 from ..realtime.spawn import StepperProcess, spawn_stepper  # noqa: E402
-from .entry import quiet_signals, stop_requested  # noqa: E402
+from .entry import init_rclpy, quiet_signals, stop_requested  # noqa: E402
 from ..sim.commands import CommandGate, Verdict  # noqa: E402
 from ..sim.sensors import ImuErrorSpec, ImuModel  # noqa: E402
 from ..sim.session import RunSetup, refuse_change, runtime_changes  # noqa: E402
@@ -407,14 +406,11 @@ class SimNode(SimServices, Node):
         self._last_t = float(row[S.C_T])
 
     def _send(self, pub: Any, msg: Any, now_ns: int) -> None:
-        # nobody subscribed and nothing recording: no serialization (20-35 us a message in rclpy,
-        # the largest part of a lockstep step's node time); the publishers are volatile, so no
-        # late subscriber is owed the message. Else under the lock close() takes to finish the
-        # bag: what is published is recorded
+        # no subscriber nor recorder: no serializing (20-35 us; volatile: no late joiner is owed it)
         if self.recorder is None and pub.get_subscription_count() == 0:
             return
         data = cdr_bytes(msg)
-        with self._send_lock:
+        with self._send_lock:            # the lock close() takes to finish the bag: published is recorded
             pub.publish(data)
             if self.recorder is not None:
                 self.recorder.put(pub.topic_name, data, now_ns, now_ns)
@@ -561,8 +557,7 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
         if stepper is None:              # first: its imports (numpy, the compiled step) overlap ours
             stepper = spawn_stepper()
         if boot is None:
-            rclpy.init(args=list(args) if args is not None else sys.argv,
-                       signal_handler_options=SignalHandlerOptions.NO)   # ours note a stop (entry.py)
+            init_rclpy(list(args) if args is not None else sys.argv)
         if stop_requested():
             raise KeyboardInterrupt
         try:
@@ -572,27 +567,21 @@ def main(args: Sequence[str] | None = None, stepper: StepperProcess | None = Non
                 boot = None
             if stop_requested():
                 raise KeyboardInterrupt
-        except ParameterError as exc:
+        except (ParameterError, StartupError) as exc:
+            if isinstance(exc, StartupError) and stop_requested():
+                raise KeyboardInterrupt from None   # a group SIGTERM reached the stepper too: a stop
             rclpy.logging.get_logger("sim_node").error(str(exc))
-            return 2
-        except StartupError as exc:
-            if stop_requested():         # the stop's signal reached the stepper too (a SIGTERM to
-                raise KeyboardInterrupt from None   # the process group): a stop, not a failure
-            rclpy.logging.get_logger("sim_node").error(str(exc))
-            return 4
+            return 2 if isinstance(exc, ParameterError) else 4
         ex = SingleThreadedExecutor()
         ex.add_node(node)
-        # spin_once in a loop, not spin_until_future_complete: rclpy 7.1 adds a done-callback to
-        # the future on every wake-up there, a leak that a run of hours cannot afford (soak.py)
+        # spin_once, not spin_until_future_complete: rclpy 7.1 adds a done-callback on each wake-up (a leak)
         while not node.done.done() and not stop_requested():
             ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:   # noqa: BLE001
+    except Exception:   # noqa: BLE001 - with the context shut down (by a caller of main): a stop
         if rclpy.ok():
             raise
-        # the context was shut down under a running callback or the set-up (by a caller of main or
-        # an embedding library: rclpy.init here installs no handler of its own): a normal stop
     finally:
         if node is not None:
             code = node.close()
