@@ -211,9 +211,60 @@ def test_a_stepper_standing_by_ends_quietly_when_dismissed_and_ignores_sigint():
     assert b"Traceback" not in sp.proc.stderr.read()
 
 
+_ECHO = """
+import os, sys
+r, w = int(sys.argv[1]), int(sys.argv[2])
+while True:
+    b = os.read(r, 1)
+    if not b or b == b"q":
+        break
+    os.write(w, b)
+"""
+
+
+def _pipe_round_trip_s(n: int = 200) -> float:
+    """The same run's floor: median round trip [s] of one byte through two pipes to a process
+    that only echoes it (two wake-ups, no work)."""
+    a_r, a_w = os.pipe()
+    b_r, b_w = os.pipe()
+    child = subprocess.Popen([sys.executable, "-c", _ECHO, str(a_r), str(b_w)], pass_fds=(a_r, b_w))
+    os.close(a_r)
+    os.close(b_w)
+    try:
+        ts = []
+        for _ in range(n + 20):
+            t = time.perf_counter()
+            os.write(a_w, b"x")
+            assert os.read(b_r, 1) == b"x"
+            ts.append(time.perf_counter() - t)
+        return float(np.median(ts[20:]))
+    finally:
+        os.write(a_w, b"q")
+        child.wait(10)
+        os.close(a_w)
+        os.close(b_r)
+
+
+def _step_work_s(n: int = 200) -> float:
+    """The step's own work [s] in this process: FixedStepSim.step and state_rate (what the
+    stepper computes for a STEP), median of n."""
+    from hsv_rom_sim.sim.integrators import FixedStepSim
+    sim = FixedStepSim(DYN, 0.002, X0, [0.0], envelope=ENV)
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        sim.step(np.zeros(1))
+        sim.state_rate()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
 def test_a_paused_stepper_answers_a_request_within_a_wake_up():
     """Lockstep latency: a STEP request to a paused stepper is acknowledged through the pipes
-    in well under the old 0.3-ms polling period (median of 200 round trips)."""
+    in well under the old 0.3-ms polling period (median of 200 round trips). On a slow host it
+    is judged against the same run's floor: two wake-ups (a pipe round trip to an echoing
+    process) plus the step's own work in this process, plus 0.2 ms."""
+    floor, work = _pipe_round_trip_s(), _step_work_s()
     sh, proc = _start(dt=0.002, rtf=1.0, paused=True)
     try:
         ts = []
@@ -222,7 +273,8 @@ def test_a_paused_stepper_answers_a_request_within_a_wake_up():
             assert sh.request(S.Op.STEP) == 0
             ts.append(time.perf_counter() - t)
         med = float(np.median(ts))
-        print(f"STEP round trip: median {med * 1e6:.0f} us")
-        assert med < 300e-6
+        print(f"STEP round trip: median {med * 1e6:.0f} us; floor: pipe round trip {floor * 1e6:.0f} us, "
+              f"step work {work * 1e6:.0f} us")
+        assert med < max(300e-6, floor + work + 200e-6)
     finally:
         _stop(sh, proc)
