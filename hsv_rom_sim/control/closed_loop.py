@@ -217,19 +217,11 @@ def fly_steps(loop: AutopilotLoop, sim: FixedStepSim, K: int, X: np.ndarray, F: 
     k = 0
     while k < K:
         C[k] = loop.command(k, sim.x[None])[0]
-        if every == 1:
-            t0 = perf()
-            status = sim.step(C[k])
-            step_s += perf() - t0
-            taken = 0 if status in (StepStatus.DIVERGED, StepStatus.HELD) else 1
-            if taken:
-                X[k + 1], F[k + 1] = sim.x, sim.fins
-        else:
-            n = min(every - k % every, K - k)          # to the next control step
-            C[k + 1:k + n] = C[k]
-            t0 = perf()
-            status, taken = sim.run(C[k:k + n], X[k:k + n + 1], F[k:k + n + 1])
-            step_s += perf() - t0
+        n = min(every - k % every, K - k)              # to the next control step
+        C[k + 1:k + n] = C[k]
+        t0 = perf()
+        status, taken = sim.run(C[k:k + n], X[k:k + n + 1], F[k:k + n + 1])
+        step_s += perf() - t0
         k += taken
         if status in (StepStatus.DIVERGED, StepStatus.HELD, StepStatus.STOPPED):
             break
