@@ -48,10 +48,9 @@ VEHICLE_WIDTH = 23
 
 #: prm (12,): m, Ixx, Iyy, Izz, g, thrust, omega, zeta, M_gen, h0, S_ref, l_ref; lay (3, 4) the
 #: atmosphere layers; hmix (4, 4) the fin mix; center, inv_hw (15,) the polynomial-input map;
-#: runs0/runs1 (E,) uint32 feature plans (source feature << 8 | variable: rom/kernels.monomial_runs
-#: expanded),
-#: C0/C1 (k, E) coefficients (row-major), o0/o1 (k,) the loads each class fills; feat, z, cl
-#: work buffers; air (9,) the air of the step; veh (0,) the nominal vehicle (or a packed row).
+#: runs0/runs1 (E,) uint32 feature plans (source feature << 8 | variable, rom/kernels.monomial_runs
+#: expanded); C0/C1 (k, E) coefficients (row-major), o0/o1 (k,) the loads each class fills; feat,
+#: z, cl work buffers; air (9,) the air of the step; veh (0,) the nominal vehicle (or a packed row).
 EnvRate = namedtuple("EnvRate", ["prm", "lay", "hmix", "center", "inv_hw", "runs0", "C0", "o0",
                                  "runs1", "C1", "o1", "feat", "z", "cl", "air", "veh"])
 
