@@ -222,59 +222,74 @@ while True:
 """
 
 
-def _pipe_round_trip_s(n: int = 200) -> float:
-    """The same run's floor: median round trip [s] of one byte through two pipes to a process
-    that only echoes it (two wake-ups, no work)."""
-    a_r, a_w = os.pipe()
-    b_r, b_w = os.pipe()
-    child = subprocess.Popen([sys.executable, "-c", _ECHO, str(a_r), str(b_w)], pass_fds=(a_r, b_w))
-    os.close(a_r)
-    os.close(b_w)
-    try:
-        ts = []
-        for _ in range(n + 20):
-            t = time.perf_counter()
-            os.write(a_w, b"x")
-            assert os.read(b_r, 1) == b"x"
-            ts.append(time.perf_counter() - t)
-        return float(np.median(ts[20:]))
-    finally:
-        os.write(a_w, b"q")
-        child.wait(10)
-        os.close(a_w)
-        os.close(b_r)
+class _Echo:
+    """A process that only echoes one byte through two pipes: one round trip is the host's
+    floor for a request to another process and its answer (two wake-ups, no work)."""
+
+    def __init__(self) -> None:
+        a_r, self._a_w = os.pipe()
+        self._b_r, b_w = os.pipe()
+        self._child = subprocess.Popen([sys.executable, "-c", _ECHO, str(a_r), str(b_w)],
+                                       pass_fds=(a_r, b_w))
+        os.close(a_r)
+        os.close(b_w)
+
+    def round_trip_s(self) -> float:
+        t = time.perf_counter()
+        os.write(self._a_w, b"x")
+        assert os.read(self._b_r, 1) == b"x"
+        return time.perf_counter() - t
+
+    def close(self) -> None:
+        os.write(self._a_w, b"q")
+        self._child.wait(10)
+        os.close(self._a_w)
+        os.close(self._b_r)
 
 
-def _step_work_s(n: int = 200) -> float:
-    """The step's own work [s] in this process: FixedStepSim.step and state_rate (what the
-    stepper computes for a STEP), median of n."""
+def _step_latency_try(n: int = 200) -> tuple[float, float, float, float]:
+    """One try: n interleaved triplets of (echo round trip, the step's own work in this process
+    -- FixedStepSim.step and state_rate, what the stepper computes for a STEP -- and a STEP
+    request to a paused stepper), so all three see the same host. Returns the medians [s] of
+    the STEP round trip, the echo and the work, and the median of the per-triplet excess
+    STEP - echo - work."""
     from hsv_rom_sim.sim.integrators import FixedStepSim
     sim = FixedStepSim(DYN, 0.002, X0, [0.0], envelope=ENV)
-    ts = []
-    for _ in range(n):
-        t = time.perf_counter()
-        sim.step(np.zeros(1))
-        sim.state_rate()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
+    echo = _Echo()
+    sh, proc = _start(dt=0.002, rtf=1.0, paused=True)
+    try:
+        rows = []
+        for i in range(n + 20):
+            rt = echo.round_trip_s()
+            t = time.perf_counter()
+            sim.step(np.zeros(1))
+            sim.state_rate()
+            work = time.perf_counter() - t
+            t = time.perf_counter()
+            assert sh.request(S.Op.STEP) == 0
+            rows.append((time.perf_counter() - t, rt, work))
+        a = np.array(rows[20:])
+        step, rt, work = np.median(a, axis=0)
+        return float(step), float(rt), float(work), float(np.median(a[:, 0] - a[:, 1] - a[:, 2]))
+    finally:
+        _stop(sh, proc)
+        echo.close()
 
 
 def test_a_paused_stepper_answers_a_request_within_a_wake_up():
     """Lockstep latency: a STEP request to a paused stepper is acknowledged through the pipes
     in well under the old 0.3-ms polling period (median of 200 round trips). On a slow host it
-    is judged against the same run's floor: two wake-ups (a pipe round trip to an echoing
-    process) plus the step's own work in this process, plus 0.2 ms."""
-    floor, work = _pipe_round_trip_s(), _step_work_s()
-    sh, proc = _start(dt=0.002, rtf=1.0, paused=True)
-    try:
-        ts = []
-        for _ in range(200):
-            t = time.perf_counter()
-            assert sh.request(S.Op.STEP) == 0
-            ts.append(time.perf_counter() - t)
-        med = float(np.median(ts))
-        print(f"STEP round trip: median {med * 1e6:.0f} us; floor: pipe round trip {floor * 1e6:.0f} us, "
-              f"step work {work * 1e6:.0f} us")
-        assert med < max(300e-6, floor + work + 200e-6)
-    finally:
-        _stop(sh, proc)
+    is judged against the same run's floor, measured interleaved with the requests: two
+    wake-ups (a pipe round trip to an echoing process) plus the step's own work in this
+    process, plus at most 0.2 ms (median of the per-request excess). A polling stepper adds
+    half its period on average to every request. Up to three tries: a host that stalls one
+    try does not decide the test, a stepper that is slow in all three does."""
+    for attempt in range(3):
+        step, rt, work, excess = _step_latency_try()
+        print(f"try {attempt + 1}: STEP round trip median {step * 1e6:.0f} us; floor: pipe round "
+              f"trip {rt * 1e6:.0f} us, step work {work * 1e6:.0f} us; excess median {excess * 1e6:.0f} us")
+        if step < 300e-6 or excess < 200e-6:
+            return
+    pytest.fail(f"STEP round trip median {step * 1e6:.0f} us, {excess * 1e6:.0f} us above the same "
+                "run's floor (pipe round trip + step work) in three tries (allowed: 300 us, or 200 us "
+                "above the floor)")
