@@ -50,6 +50,16 @@ _S = np.sqrt(0.5)
 _Q_ENU_NED = np.array([_S, _S, 0.0, 0.0])
 # q_frd_flu: rotation taking FLU coordinates to FRD (180 deg about x), xyzw.
 _Q_FRD_FLU = np.array([1.0, 0.0, 0.0, 0.0])
+# (x, y, z) -> (y, x, -z) and (x, -y, -z) as one gather and one product (exact: a sign change):
+# a few array operations per call whatever the batch, where a stack of components costs a dozen.
+_SWAP_XY = np.array([1, 0, 2])
+_FLIP_Z = np.array([1.0, 1.0, -1.0])
+_FLIP_YZ = np.array([1.0, -1.0, -1.0])
+# euler321_to_quat's four components as A*B*C + sign*D*E*F of the half-angle cosines and sines
+# cs = (cr, cp, cy, sr, sp, sy): rows x, y, z, w of the textbook formula, factors in its order.
+_EQ_ABC = np.array([[3, 0, 0, 0], [1, 4, 1, 1], [2, 2, 5, 2]])
+_EQ_DEF = np.array([[0, 3, 3, 3], [4, 1, 4, 4], [5, 5, 2, 5]])
+_EQ_SIGN = np.array([-1.0, 1.0, -1.0, 1.0])
 
 
 def _last3(v: np.ndarray, name: str) -> np.ndarray:
@@ -68,26 +78,22 @@ def _last4(q: np.ndarray, name: str) -> np.ndarray:
 
 def ned_to_enu(v: np.ndarray) -> np.ndarray:
     """NED vector(s) (..., 3) -> ENU: (e, n, u) = (y, x, -z)."""
-    a = _last3(v, "ned_to_enu")
-    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+    return _last3(v, "ned_to_enu")[..., _SWAP_XY] * _FLIP_Z
 
 
 def enu_to_ned(v: np.ndarray) -> np.ndarray:
     """ENU vector(s) (..., 3) -> NED: (n, e, d) = (y, x, -z)."""
-    a = _last3(v, "enu_to_ned")
-    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+    return _last3(v, "enu_to_ned")[..., _SWAP_XY] * _FLIP_Z
 
 
 def frd_to_flu(v: np.ndarray) -> np.ndarray:
     """Body FRD vector(s) (..., 3) -> FLU: (x, -y, -z). Also maps rates (p, q, r) -> (p, -q, -r)."""
-    a = _last3(v, "frd_to_flu")
-    return a * np.array([1.0, -1.0, -1.0])
+    return _last3(v, "frd_to_flu") * _FLIP_YZ
 
 
 def flu_to_frd(v: np.ndarray) -> np.ndarray:
     """Body FLU vector(s) (..., 3) -> FRD: (x, -y, -z)."""
-    a = _last3(v, "flu_to_frd")
-    return a * np.array([1.0, -1.0, -1.0])
+    return _last3(v, "flu_to_frd") * _FLIP_YZ
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -112,8 +118,8 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternion(s) with w >= 0 (the same rotation), (..., 4) xyzw. Zero norm is an error."""
     q = _last4(q, "quat_normalize")
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
-    if np.any(n == 0) or not np.all(np.isfinite(n)):
+    n = np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True))   # what np.linalg.norm computes
+    if not (np.isfinite(n).all() and n.all()):
         raise ValueError("quat_normalize: quaternion with zero or non-finite norm")
     q = q / n
     return np.where(q[..., 3:4] < 0, -q, q)
@@ -132,16 +138,12 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 def euler321_to_quat(euler: np.ndarray) -> np.ndarray:
     """Euler 3-2-1 angles (..., 3) = (phi, theta, psi) [rad] -> quaternion (..., 4) xyzw of body FRD in NED."""
-    e = _last3(euler, "euler321_to_quat")
-    h = 0.5 * e
-    cr, cp, cy = np.cos(h[..., 0]), np.cos(h[..., 1]), np.cos(h[..., 2])
-    sr, sp, sy = np.sin(h[..., 0]), np.sin(h[..., 1]), np.sin(h[..., 2])
-    q = np.stack([
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    ], axis=-1)
+    h = 0.5 * _last3(euler, "euler321_to_quat")
+    cs = np.concatenate([np.cos(h), np.sin(h)], axis=-1)      # cr cp cy sr sp sy
+    a, d = cs[..., _EQ_ABC], cs[..., _EQ_DEF]                 # (..., 3, 4): the factors
+    # x = sr cp cy - cr sp sy,  y = cr sp cy + sr cp sy,  z = cr cp sy - sr sp cy,
+    # w = cr cp cy + sr sp sy
+    q = a[..., 0, :] * a[..., 1, :] * a[..., 2, :] + _EQ_SIGN * (d[..., 0, :] * d[..., 1, :] * d[..., 2, :])
     return np.where(q[..., 3:4] < 0, -q, q)
 
 
