@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Collection, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -24,8 +24,12 @@ from sensor_msgs.msg import Imu, JointState
 from ..sim.sensors import ImuModel
 from .. import frames as fr
 
-__all__ = ["StateArrays", "state_arrays", "StateMessages", "DiagnosticsInput", "diagnostic_statuses",
+__all__ = ["PARTS", "StateArrays", "state_arrays", "StateMessages", "DiagnosticsInput", "diagnostic_statuses",
            "set_stamp", "RateWindow"]
+
+
+#: The state messages of :class:`StateMessages`, by attribute name (``imu_truth`` goes with ``imu``).
+PARTS: frozenset[str] = frozenset({"odom", "modal", "fins", "imu", "clock"})
 
 
 def set_stamp(stamp: Time, ns: int) -> None:
@@ -59,9 +63,8 @@ def state_arrays(x: np.ndarray, xdot: np.ndarray, fins: np.ndarray, fin_rate: np
         f = fr.specific_force_frd(x, xdot, rigid_idx, g)
         if frame_convention == "enu":
             f = fr.frd_to_flu(f)
-        total = (float(np.sum(x)) + float(np.sum(fins)) + float(np.sum(fin_rate)) + float(np.sum(pos))
-                 + float(np.sum(quat)) + float(np.sum(lin)) + float(np.sum(ang)) + float(np.sum(f)))
-    if not math.isfinite(total):
+        finite = bool(np.isfinite(np.concatenate((x, fins, fin_rate, pos, quat, lin, ang, f))).all())
+    if not finite:
         return None
     return StateArrays(pos, quat, lin, ang, f)
 
@@ -113,8 +116,35 @@ class StateMessages:
         return cls(o, m, f, i, Clock(), pos, vel_idx)
 
     def fill(self, t_ns: int, a: StateArrays, x: np.ndarray, fins: np.ndarray,
-             fin_rate: np.ndarray) -> None:
-        """Write one state (stamped ``t_ns`` of sim time) into every message."""
+             fin_rate: np.ndarray, parts: Collection[str] = PARTS) -> None:
+        """Write one state (stamped ``t_ns`` of sim time) into the messages named in ``parts``
+        (attribute names, :data:`PARTS`; a node fills only those someone receives). With an
+        IMU error model, ``imu`` and ``imu_truth`` are filled always: the error sequence of a
+        seeded run does not depend on who listens."""
+        if "odom" in parts:
+            self._fill_odom(t_ns, a)
+        if "modal" in parts:
+            md = self.modal
+            set_stamp(md.header.stamp, t_ns)
+            md.position = x[self.modal_pos_idx].tolist()
+            if self.modal_vel_idx is not None:   # else empty (no NaN placeholders): no modal rates
+                md.velocity = x[self.modal_vel_idx].tolist()
+        if "fins" in parts:
+            fs = self.fins
+            set_stamp(fs.header.stamp, t_ns)
+            fs.position = fins.tolist()
+            fs.velocity = fin_rate.tolist()
+        q, gyro, accel = a.quat_xyzw, a.angular, a.specific_force
+        if self.imu_model is not None and self.imu_truth is not None:
+            _fill_imu(self.imu_truth, t_ns, q, gyro, accel)
+            mg, ma = self.imu_model.measure(gyro[None, None], accel[None, None])
+            _fill_imu(self.imu, t_ns, q, mg[0, 0], ma[0, 0])
+        elif "imu" in parts:
+            _fill_imu(self.imu, t_ns, q, gyro, accel)
+        if "clock" in parts:
+            set_stamp(self.clock.clock, t_ns)
+
+    def _fill_odom(self, t_ns: int, a: StateArrays) -> None:
         o = self.odom
         set_stamp(o.header.stamp, t_ns)
         pp = o.pose.pose
@@ -124,22 +154,6 @@ class StateMessages:
         tw = o.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in a.linear)
         tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in a.angular)
-        md = self.modal
-        set_stamp(md.header.stamp, t_ns)
-        md.position = x[self.modal_pos_idx].tolist()
-        if self.modal_vel_idx is not None:   # else empty (no NaN placeholders): no modal rates
-            md.velocity = x[self.modal_vel_idx].tolist()
-        fs = self.fins
-        set_stamp(fs.header.stamp, t_ns)
-        fs.position = fins.tolist()
-        fs.velocity = fin_rate.tolist()
-        gyro, accel = a.angular, a.specific_force
-        if self.imu_model is not None and self.imu_truth is not None:
-            _fill_imu(self.imu_truth, t_ns, q, gyro, accel)
-            mg, ma = self.imu_model.measure(gyro[None, None], accel[None, None])
-            gyro, accel = mg[0, 0], ma[0, 0]
-        _fill_imu(self.imu, t_ns, q, gyro, accel)
-        set_stamp(self.clock.clock, t_ns)
 
 
 def _fill_imu(im: Imu, t_ns: int, q: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:

@@ -191,6 +191,9 @@ class SimNode(SimServices, Node):
             self.msgs.add_imu_errors(ImuModel(spec, 1.0 / cfg.publish_rate_hz, [cfg.sensor_seed]))
             self.pub_imu_truth = self.create_publisher(Imu, "imu_truth", qos)
         self.m_diag = DiagnosticArray()
+        self._outputs = [(p, k) for p, k in ((self.pub_odom, "odom"), (self.pub_modal, "modal"),
+                         (self.pub_fins, "fins"), (self.pub_imu, "imu"), (self.pub_imu_truth, "imu_truth"),
+                         (self.pub_clock, "clock")) if p is not None]
 
     def _start_stepper(self) -> None:
         cfg = self.cfg
@@ -392,22 +395,17 @@ class SimNode(SimServices, Node):
                 f"state at t = {row[S.C_T]:.6f} s (or the IMU computed from it) is not finite; "
                 f"not published ({self._nonfinite} so far)", throttle_duration_sec=1.0)
             return
-        m = self.msgs
-        m.fill(int(round(row[S.C_T] * 1e9)), a, x, fins, fin_rate)
-        self._send(self.pub_odom, m.odom, now)
-        self._send(self.pub_modal, m.modal, now)
-        self._send(self.pub_fins, m.fins, now)
-        self._send(self.pub_imu, m.imu, now)
-        if self.pub_imu_truth is not None and m.imu_truth is not None:
-            self._send(self.pub_imu_truth, m.imu_truth, now)
-        if self.pub_clock is not None:
-            self._send(self.pub_clock, m.clock, now)
+        m, rec = self.msgs, self.recorder is not None
+        live = [(p, k) for p, k in self._outputs if rec or p.get_subscription_count()]   # filled, sent
+        m.fill(int(round(row[S.C_T] * 1e9)), a, x, fins, fin_rate, {k for _, k in live})
+        for p, k in live:
+            self._send(p, getattr(m, k), now, checked=True)
         self._published += 1
         self._last_t = float(row[S.C_T])
 
-    def _send(self, pub: Any, msg: Any, now_ns: int) -> None:
+    def _send(self, pub: Any, msg: Any, now_ns: int, checked: bool = False) -> None:
         # no subscriber nor recorder: no serializing (20-35 us; volatile: no late joiner is owed it)
-        if self.recorder is None and pub.get_subscription_count() == 0:
+        if not checked and self.recorder is None and pub.get_subscription_count() == 0:
             return
         data = cdr_bytes(msg)
         with self._send_lock:            # the lock close() takes to finish the bag: published is recorded
