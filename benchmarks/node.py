@@ -153,7 +153,7 @@ class Client:
         while not cond():
             if time.perf_counter() > end:
                 return False
-            self.ex.spin_once(timeout_sec=0.0005)
+            self.ex.spin_once(timeout_sec=min(0.05, max(0.0, end - time.perf_counter())))
         return True
 
     def close(self) -> None:
