@@ -28,7 +28,12 @@ Start-up and lockstep (issue #15):
   the new odometry received here), median of 500, shipped model, paused node;
 - lockstep_rtf_1khz: a controller in the loop at 1 kHz: every step this process publishes a fin
   command, the node (``step_on_command``) advances one step, and this process receives the new
-  state before it sends the next command; sim time over wall time of 3,000 such steps.
+  state before it sends the next command; sim time over wall time of 3,000 such steps;
+- lockstep_floor_step_ms_p50, lockstep_floor_rtf_1khz (and their p90/p99/loop keys): the same two
+  measurements against benchmarks/rclpy_echo.py, an rclpy node with the same interfaces and QoS
+  that simulates nothing (one Odometry per request or command): what rclpy and the middleware
+  cost on this host in this run; lockstep_step_over_floor and lockstep_rtf_1khz_over_floor are
+  sim_node's figures over that floor.
 
 Targets (issue #6): missed_steps 0 and |rtf - 1| <= 0.002 at both rates, step_us_p99 <= 10% of
 the period at 1 kHz, lateness_us_p90 <= 2 x floor p90 + 100 us, rtf_max >= 20; (issue #15)
@@ -162,9 +167,13 @@ class Client:
         self.rclpy.shutdown(context=self.ctx)
 
 
-def _launch(ns: str, params: list[str], env: dict | None = None) -> subprocess.Popen:
+def _launch(ns: str, params: list[str], env: dict | None = None, floor: bool = False) -> subprocess.Popen:
+    """sim_node in namespace ``ns`` (or, with ``floor``, benchmarks/rclpy_echo.py in its place)."""
     exe = Path(sys.executable).parent / "sim_node"                 # the console script (ros2 run)
-    cmd = ([str(exe)] if exe.exists() else [sys.executable, "-m", "hsv_rom_sim.ros.sim_node"])
+    if floor:
+        cmd = [sys.executable, str(Path(__file__).with_name("rclpy_echo.py"))]
+    else:
+        cmd = ([str(exe)] if exe.exists() else [sys.executable, "-m", "hsv_rom_sim.ros.sim_node"])
     cmd += ["--ros-args", "-r", f"__ns:={ns}", "-r", "/clock:=clock"]
     for p in params:
         cmd += ["-p", p]
@@ -207,14 +216,16 @@ def measure_startup(repeats: int, cold: bool) -> list[float]:
     return out
 
 
-def measure_lockstep(n_step: int = 500, n_loop: int = 3000) -> dict:
-    """~/step round trips (ms) and the 1-kHz controller-in-the-loop real-time factor."""
+def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False) -> dict:
+    """~/step round trips (ms) and the 1-kHz controller-in-the-loop real-time factor; with
+    ``floor``, the same against benchmarks/rclpy_echo.py (keys ``lockstep_floor_*``)."""
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
     res: dict = {}
-    ns = f"/bench_lock_{os.getpid()}"
+    tag = "floor_" if floor else ""
+    ns = f"/bench_lock_{tag}{os.getpid()}"
     cli = Client(ns)
-    p = _launch(ns, ["start_paused:=true", "step_rate_hz:=1000.0"])
+    p = _launch(ns, ["start_paused:=true", "step_rate_hz:=1000.0"], floor=floor)
     try:
         srv = cli.node.create_client(Trigger, f"{ns}/sim_node/step")
         assert srv.wait_for_service(timeout_sec=120), "sim_node did not come up"
@@ -226,14 +237,14 @@ def measure_lockstep(n_step: int = 500, n_loop: int = 3000) -> dict:
             cli.spin_until(lambda: fut.done() and cli.odom_n > n0, 10)
             rt.append(time.perf_counter() - t)
         rt_ms = np.array(rt[20:]) * 1e3
-        res.update({"lockstep_step_ms_p50": _pct(rt_ms, 50), "lockstep_step_ms_p90": _pct(rt_ms, 90),
-                    "lockstep_step_ms_p99": _pct(rt_ms, 99)})
+        res.update({f"lockstep_{tag}step_ms_p50": _pct(rt_ms, 50), f"lockstep_{tag}step_ms_p90": _pct(rt_ms, 90),
+                    f"lockstep_{tag}step_ms_p99": _pct(rt_ms, 99)})
     finally:
         stop_process(p)
         cli.close()
-    ns = f"/bench_loop_{os.getpid()}"
+    ns = f"/bench_loop_{tag}{os.getpid()}"
     cli = Client(ns)
-    p = _launch(ns, ["step_on_command:=true", "step_rate_hz:=1000.0", "fin_cmd_mode:=trim_offset"])
+    p = _launch(ns, ["step_on_command:=true", "step_rate_hz:=1000.0", "fin_cmd_mode:=trim_offset"], floor=floor)
     try:
         pub = cli.node.create_publisher(Float64MultiArray, f"{ns}/fin_cmd", cli.qos)
         assert cli.spin_until(lambda: pub.get_subscription_count() > 0, 120), "sim_node did not come up"
@@ -251,8 +262,8 @@ def measure_lockstep(n_step: int = 500, n_loop: int = 3000) -> dict:
             per.append(time.perf_counter() - t)
         wall = time.perf_counter() - t_start
         per_ms = np.array(per) * 1e3
-        res.update({"lockstep_rtf_1khz": n_loop * 1e-3 / wall, "lockstep_loop_ms_p50": _pct(per_ms, 50),
-                    "lockstep_loop_ms_p99": _pct(per_ms, 99), "lockstep_loop_steps": n_loop})
+        res.update({f"lockstep_{tag}rtf_1khz": n_loop * 1e-3 / wall, f"lockstep_{tag}loop_ms_p50": _pct(per_ms, 50),
+                    f"lockstep_{tag}loop_ms_p99": _pct(per_ms, 99), f"lockstep_{tag}loop_steps": n_loop})
     finally:
         stop_process(p)
         cli.close()
@@ -287,6 +298,10 @@ def main(argv: list[str] | None = None) -> int:
     if "lockstep" in parts:
         print("lockstep: ~/step round trips, then a 1-kHz controller loop ...", flush=True)
         res.update(measure_lockstep())
+        print("lockstep floor: the same against benchmarks/rclpy_echo.py ...", flush=True)
+        res.update(measure_lockstep(floor=True))
+        res["lockstep_step_over_floor"] = res["lockstep_step_ms_p50"] / res["lockstep_floor_step_ms_p50"]
+        res["lockstep_rtf_1khz_over_floor"] = res["lockstep_rtf_1khz"] / res["lockstep_floor_rtf_1khz"]
     consumer = None if (a.no_consumer or "timing" not in parts) else Consumer()
     try:
         with tempfile.TemporaryDirectory() as td:
@@ -345,9 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     if "rtf_max" in res:
         print(f"{'rtf_max (500 Hz, AFAP)':24s}{res['rtf_max']:14.1f}")
     for k in ("startup_s", "startup_first_s", "lockstep_step_ms_p50", "lockstep_step_ms_p99",
-              "lockstep_rtf_1khz", "lockstep_loop_ms_p50", "lockstep_loop_ms_p99"):
+              "lockstep_rtf_1khz", "lockstep_loop_ms_p50", "lockstep_loop_ms_p99",
+              "lockstep_floor_step_ms_p50", "lockstep_floor_step_ms_p99", "lockstep_floor_rtf_1khz",
+              "lockstep_floor_loop_ms_p50", "lockstep_step_over_floor", "lockstep_rtf_1khz_over_floor"):
         if k in res:
-            print(f"{k:24s}{res[k]:14.3f}")
+            print(f"{k:30s}{res[k]:14.3f}")
     print(f"load average start/end: {res['host']['loadavg_start']} / {res['host']['loadavg_end']}")
     print("targets: " + ", ".join(f"{k} {'ok' if v else 'MISSED'}" for k, v in tg.items()))
     if a.json:
