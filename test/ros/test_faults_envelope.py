@@ -182,7 +182,8 @@ def test_stop_with_large_fin_commands_stops_and_says_why():
 
 def test_the_output_guard_never_publishes_a_non_finite_state():
     """The last line of defence in sim_node: a record that is not finite, or a finite runaway
-    state whose IMU specific force overflows, is counted and not published."""
+    state whose IMU specific force overflows, is counted and not published. A state goes only
+    to the topics someone subscribes to (no recorder here)."""
     from hsv_rom_sim.realtime import shm as S
     from hsv_rom_sim.ros.sim_node import SimNode
     ns = unique_ns("guard")
@@ -190,13 +191,30 @@ def test_the_output_guard_never_publishes_a_non_finite_state():
     rclpy.init(context=ctx, args=["--ros-args", *ros_args(ns), "-p", "start_paused:=true",
                                   "-p", "publish_clock:=false"])
     node = SimNode(context=ctx)
+    listener = rclpy.create_node("guard_listener", namespace=ns, context=ctx)
     try:
         sent = []
-        node._send = lambda pub, msg, now: sent.append(pub.topic_name)
+        node._send = lambda pub, msg, now, checked=False: sent.append(pub.topic_name)
         node._publish_new(force_all=True)
         good = node._last_row.copy()
         node._publish_record(good)
-        assert sent == [f"{ns}/odom", f"{ns}/modal_states", f"{ns}/fin_state", f"{ns}/imu"]
+        assert sent == []                                   # nobody listens: nothing filled or sent
+        topics = [f"{ns}/odom", f"{ns}/modal_states", f"{ns}/fin_state", f"{ns}/imu"]
+        subs = [listener.create_subscription(p.msg_type, t, lambda m: None, node.qos)
+                for p, t in zip((node.pub_odom, node.pub_modal, node.pub_fins, node.pub_imu), topics)]
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not all(
+                p.get_subscription_count() for p in (node.pub_odom, node.pub_modal, node.pub_fins, node.pub_imu)):
+            time.sleep(0.02)
+        node._publish_record(good)
+        assert sent == topics
+        sent.clear()
+        listener.destroy_subscription(subs[1])                  # modal_states: no listener left
+        end = time.monotonic() + 20
+        while time.monotonic() < end and node.pub_modal.get_subscription_count():
+            time.sleep(0.02)
+        node._publish_record(good)
+        assert sent == [topics[0], *topics[2:]]
         x = node.cols["x"]
         for bad_value, where in ((math.nan, 0), (math.inf, 3), (1e307, 4)):   # q = 1e307: q w in the IMU overflows
             row = good.copy()
@@ -215,5 +233,6 @@ def test_the_output_guard_never_publishes_a_non_finite_state():
         assert node.shared.status == S.Status.PAUSED
     finally:
         node.close()
+        listener.destroy_node()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
