@@ -30,7 +30,7 @@ Start-up and lockstep (issue #15):
   command, the node (``step_on_command``) advances one step, and this process receives the new
   state before it sends the next command; sim time over wall time of 3,000 such steps;
 - lockstep_floor_step_ms_p50, lockstep_floor_rtf_1khz (and their p90/p99/loop keys): the same two
-  measurements against benchmarks/rclpy_echo.py, an rclpy node with the same interfaces and QoS
+  measurements against benchmarks/_rclpy_echo.py, an rclpy node with the same interfaces and QoS
   that simulates nothing (one Odometry per request or command): what rclpy and the middleware
   cost on this host in this run; lockstep_step_over_floor and lockstep_rtf_1khz_over_floor are
   sim_node's figures over that floor.
@@ -168,10 +168,10 @@ class Client:
 
 
 def _launch(ns: str, params: list[str], env: dict | None = None, floor: bool = False) -> subprocess.Popen:
-    """sim_node in namespace ``ns`` (or, with ``floor``, benchmarks/rclpy_echo.py in its place)."""
+    """sim_node in namespace ``ns`` (or, with ``floor``, benchmarks/_rclpy_echo.py in its place)."""
     exe = Path(sys.executable).parent / "sim_node"                 # the console script (ros2 run)
     if floor:
-        cmd = [sys.executable, str(Path(__file__).with_name("rclpy_echo.py"))]
+        cmd = [sys.executable, str(Path(__file__).with_name("_rclpy_echo.py"))]
     else:
         cmd = ([str(exe)] if exe.exists() else [sys.executable, "-m", "hsv_rom_sim.ros.sim_node"])
     cmd += ["--ros-args", "-r", f"__ns:={ns}", "-r", "/clock:=clock"]
@@ -218,7 +218,7 @@ def measure_startup(repeats: int, cold: bool) -> list[float]:
 
 def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False) -> dict:
     """~/step round trips (ms) and the 1-kHz controller-in-the-loop real-time factor; with
-    ``floor``, the same against benchmarks/rclpy_echo.py (keys ``lockstep_floor_*``)."""
+    ``floor``, the same against benchmarks/_rclpy_echo.py (keys ``lockstep_floor_*``)."""
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger
     res: dict = {}
@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     if "lockstep" in parts:
         print("lockstep: ~/step round trips, then a 1-kHz controller loop ...", flush=True)
         res.update(measure_lockstep())
-        print("lockstep floor: the same against benchmarks/rclpy_echo.py ...", flush=True)
+        print("lockstep floor: the same against benchmarks/_rclpy_echo.py ...", flush=True)
         res.update(measure_lockstep(floor=True))
         res["lockstep_step_over_floor"] = res["lockstep_step_ms_p50"] / res["lockstep_floor_step_ms_p50"]
         res["lockstep_rtf_1khz_over_floor"] = res["lockstep_rtf_1khz"] / res["lockstep_floor_rtf_1khz"]

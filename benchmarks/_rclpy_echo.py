@@ -1,6 +1,6 @@
 """The lockstep floor of ``benchmarks/node.py``: the cheapest rclpy node with sim_node's lockstep interfaces.
 
-    python benchmarks/rclpy_echo.py --ros-args -r __ns:=/some_ns
+    python benchmarks/_rclpy_echo.py --ros-args -r __ns:=/some_ns
 
 A node named ``sim_node`` with the same QoS (reliable, keep-last 10, volatile) that does no
 simulation: its ``~/step`` (std_srvs/Trigger) publishes one nav_msgs/Odometry on ``odom`` and
