@@ -291,6 +291,7 @@ class Stepper:
         while True:
             req = ctl[S.REQ_SEQ]
             if req != ctl[S.ACK_SEQ]:
+                t_req = clock()
                 if wake is not None:
                     wake.drain()
                 op, arg = int(ctl[S.REQ_OP]), int(ctl[S.REQ_ARG])
@@ -304,6 +305,7 @@ class Stepper:
                 res = self.handle(op, arg)
                 ctl[S.STATUS] = self.status
                 ctl[S.ACK_RES] = res
+                ctl[S.SERVE_NS] = clock() - t_req
                 ctl[S.ACK_SEQ] = req
                 if sh.ack is not None:
                     sh.ack.poke()

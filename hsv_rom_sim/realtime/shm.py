@@ -72,6 +72,7 @@ REQ_SEQ, REQ_OP, REQ_ARG, ACK_SEQ, ACK_RES = 0, 1, 2, 3, 4
 STATUS, HEAD, OVERRUNS, MISSED, STEPS, EPOCH, PID, LATE_MAX_US = 5, 6, 7, 8, 9, 10, 11, 12
 STEP_K, RUN_START_NS, LAST_STEP_NS, SIM_START_K, OUT_STEPS = 14, 15, 16, 17, 18
 ACK_K, RESET_WALL_NS = 19, 20          # the step k an op left the run at; wall time of the last reset
+SERVE_NS = 21                          # the stepper's time from seeing the last request to its ack
 CTL_LEN = 32
 
 # prm indices (float64) and the Op.CONFIGURE mask bits
@@ -313,6 +314,13 @@ class SharedSim:
     def ack_k(self) -> int:
         """The step k at which the last acknowledged op left the run (a pause: where it stopped)."""
         return int(self.ctl[ACK_K])
+
+    @property
+    def serve_s(self) -> float:
+        """The stepper's own time [s] for the last acknowledged op: from seeing the request to
+        writing its ack (a STEP: the steps, their rates and ring records). A request's round
+        trip less this is what the wake-ups and the protocol add."""
+        return int(self.ctl[SERVE_NS]) * 1e-9
 
     def counters(self) -> dict[str, int]:
         c = self.ctl

@@ -126,7 +126,17 @@ def test_as_fast_as_possible_and_timing_log(tmp_path):
     finally:
         _stop(sh, proc)
     d = np.load(log)
-    assert d["k"].size > 1000                         # far faster than 250 steps in 0.5 s wall
+    # Nothing paces the steps: they follow each other back to back, so the stepper spends most
+    # of the wall time between its first and last step stepping (paced at dt = 2 ms it would
+    # step a fraction step_us / 2 ms of it), and it runs faster than real time. Judged by the
+    # run's own step times, not by a step count that depends on the host's speed.
+    span_us = (int(d["last_step_ns"]) - int(d["run_start_ns"])) * 1e-3
+    busy = float(np.sum(d["step_us"])) / span_us
+    sim_over_wall = d["k"].size * float(d["dt"]) * 1e6 / span_us
+    print(f"{d['k'].size} steps in {span_us * 1e-3:.0f} ms: stepping {busy:.0%} of the time, "
+          f"median step {np.median(d['step_us']):.0f} us, {sim_over_wall:.1f}x real time")
+    assert d["k"].size > 100 and busy > 0.5
+    assert sim_over_wall > 1.0 or np.median(d["step_us"]) > 1e6 * float(d["dt"])
     assert d["k"].size == int(d["final_k"])
     assert float(d["real_time_factor"]) == 0.0 and np.all(d["step_us"] > 0)
 
@@ -212,49 +222,51 @@ def test_a_stepper_standing_by_ends_quietly_when_dismissed_and_ignores_sigint():
 
 
 _ECHO = """
-import os, sys
-r, w = int(sys.argv[1]), int(sys.argv[2])
+import sys
+from hsv_rom_sim.realtime.spawn import Wake
+wake, ack = Wake(int(sys.argv[1]), None), Wake(None, int(sys.argv[2]))
 while True:
-    b = os.read(r, 1)
-    if not b or b == b"q":
-        break
-    os.write(w, b)
+    wake.wait(1.0)
+    wake.drain()
+    ack.poke()
 """
 
 
 class _Echo:
-    """A process that only echoes one byte through two pipes: one round trip is the host's
-    floor for a request to another process and its answer (two wake-ups, no work)."""
+    """A process that answers every wake-up at once through the stepper's own pipes and calls
+    (Wake: select, drain, poke), with no work and no shared block: one round trip is the
+    host's floor for a request to another process and its answer (two wake-ups)."""
 
     def __init__(self) -> None:
-        a_r, self._a_w = os.pipe()
-        self._b_r, b_w = os.pipe()
+        a_r, a_w = os.pipe()
+        b_r, b_w = os.pipe()
         self._child = subprocess.Popen([sys.executable, "-c", _ECHO, str(a_r), str(b_w)],
                                        pass_fds=(a_r, b_w))
         os.close(a_r)
         os.close(b_w)
+        from hsv_rom_sim.realtime.spawn import Wake
+        self._wake, self._ack = Wake(None, a_w), Wake(b_r, None)
 
     def round_trip_s(self) -> float:
         t = time.perf_counter()
-        os.write(self._a_w, b"x")
-        assert os.read(self._b_r, 1) == b"x"
+        self._wake.poke()
+        assert self._ack.wait(5.0)
+        self._ack.drain()
         return time.perf_counter() - t
 
     def close(self) -> None:
-        os.write(self._a_w, b"q")
+        self._child.kill()
         self._child.wait(10)
-        os.close(self._a_w)
-        os.close(self._b_r)
+        os.close(self._wake.w)
+        os.close(self._ack.r)
 
 
 def _step_latency_try(n: int = 200) -> tuple[float, float, float, float]:
-    """One try: n interleaved triplets of (echo round trip, the step's own work in this process
-    -- FixedStepSim.step and state_rate, what the stepper computes for a STEP -- and a STEP
-    request to a paused stepper), so all three see the same host. Returns the medians [s] of
-    the STEP round trip, the echo and the work, and the median of the per-triplet excess
-    STEP - echo - work."""
-    from hsv_rom_sim.sim.integrators import FixedStepSim
-    sim = FixedStepSim(DYN, 0.002, X0, [0.0], envelope=ENV)
+    """One try: n interleaved pairs of (echo round trip, STEP request to a paused stepper), so
+    both see the same host. The stepper reports its own time for each request (from seeing it
+    to its ack: the step, its rates, the ring record; SharedSim.serve_s). Returns the medians
+    [s] of the STEP round trip, the echo and the stepper's work, and the median of the per-pair
+    excess STEP - echo - work (what the wake-ups and the request protocol add)."""
     echo = _Echo()
     sh, proc = _start(dt=0.002, rtf=1.0, paused=True)
     try:
@@ -262,13 +274,10 @@ def _step_latency_try(n: int = 200) -> tuple[float, float, float, float]:
         for i in range(n + 20):
             rt = echo.round_trip_s()
             t = time.perf_counter()
-            sim.step(np.zeros(1))
-            sim.state_rate()
-            work = time.perf_counter() - t
-            t = time.perf_counter()
             assert sh.request(S.Op.STEP) == 0
-            rows.append((time.perf_counter() - t, rt, work))
+            rows.append((time.perf_counter() - t, rt, sh.serve_s))
         a = np.array(rows[20:])
+        assert np.all(a[:, 2] > 0)
         step, rt, work = np.median(a, axis=0)
         return float(step), float(rt), float(work), float(np.median(a[:, 0] - a[:, 1] - a[:, 2]))
     finally:
@@ -280,9 +289,9 @@ def test_a_paused_stepper_answers_a_request_within_a_wake_up():
     """Lockstep latency: a STEP request to a paused stepper is acknowledged through the pipes
     in well under the old 0.3-ms polling period (median of 200 round trips). On a slow host it
     is judged against the same run's floor, measured interleaved with the requests: two
-    wake-ups (a pipe round trip to an echoing process) plus the step's own work in this
-    process, plus at most 0.2 ms (median of the per-request excess). A polling stepper adds
-    half its period on average to every request. Up to three tries: a host that stalls one
+    wake-ups (a pipe round trip to an echoing process) plus the stepper's own time for it (as
+    it reports it), plus at most 0.2 ms (median of the per-request excess). A polling stepper
+    adds half its period on average to every request. Up to three tries: a host that stalls one
     try does not decide the test, a stepper that is slow in all three does."""
     for attempt in range(3):
         step, rt, work, excess = _step_latency_try()
