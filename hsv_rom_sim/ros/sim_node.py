@@ -395,18 +395,20 @@ class SimNode(SimServices, Node):
                 f"state at t = {row[S.C_T]:.6f} s (or the IMU computed from it) is not finite; "
                 f"not published ({self._nonfinite} so far)", throttle_duration_sec=1.0)
             return
-        m, rec = self.msgs, self.recorder is not None
-        live = [(p, k) for p, k in self._outputs if rec or p.get_subscription_count()]   # filled, sent
+        m = self.msgs
+        live = [(p, k) for p, k in self._outputs if self._wanted(p)]        # filled and sent
         m.fill(int(round(row[S.C_T] * 1e9)), a, x, fins, fin_rate, {k for _, k in live})
         for p, k in live:
-            self._send(p, getattr(m, k), now, checked=True)
+            self._send(p, getattr(m, k), now)
         self._published += 1
         self._last_t = float(row[S.C_T])
 
-    def _send(self, pub: Any, msg: Any, now_ns: int, checked: bool = False) -> None:
-        # no subscriber nor recorder: no serializing (20-35 us; volatile: no late joiner is owed it)
-        if not checked and self.recorder is None and pub.get_subscription_count() == 0:
-            return
+    def _wanted(self, pub: Any) -> bool:
+        # no subscriber nor recorder: no filling or serializing (serializing alone 20-35 us a
+        # message); the publishers are volatile: no late joiner is owed a message
+        return self.recorder is not None or pub.get_subscription_count() > 0
+
+    def _send(self, pub: Any, msg: Any, now_ns: int) -> None:
         data = cdr_bytes(msg)
         with self._send_lock:            # the lock close() takes to finish the bag: published is recorded
             pub.publish(data)
@@ -509,7 +511,8 @@ class SimNode(SimServices, Node):
             last_bag=self._last_bag)
         self.m_diag.header.stamp = self.get_clock().now().to_msg()
         self.m_diag.status = diagnostic_statuses(d)
-        self._send(self.pub_diag, self.m_diag, time.time_ns())
+        if self._wanted(self.pub_diag):
+            self._send(self.pub_diag, self.m_diag, time.time_ns())
 
     # ------------------------------------------------------------------ shutdown
     def close(self) -> int:

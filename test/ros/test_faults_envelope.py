@@ -180,6 +180,13 @@ def test_stop_with_large_fin_commands_stops_and_says_why():
     assert "left the training box" in r["out"] and "fin1 high" in r["out"] and "stopping (policy stop)" in r["out"]
 
 
+def _wait_until(cond, timeout_s: float = 20.0) -> None:
+    """Poll ``cond`` (graph changes seen by a publisher: no spinning needed) up to ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not cond():
+        time.sleep(0.02)
+
+
 def test_the_output_guard_never_publishes_a_non_finite_state():
     """The last line of defence in sim_node: a record that is not finite, or a finite runaway
     state whose IMU specific force overflows, is counted and not published. A state goes only
@@ -194,7 +201,7 @@ def test_the_output_guard_never_publishes_a_non_finite_state():
     listener = rclpy.create_node("guard_listener", namespace=ns, context=ctx)
     try:
         sent = []
-        node._send = lambda pub, msg, now, checked=False: sent.append(pub.topic_name)
+        node._send = lambda pub, msg, now: sent.append(pub.topic_name)
         node._publish_new(force_all=True)
         good = node._last_row.copy()
         node._publish_record(good)
@@ -202,17 +209,13 @@ def test_the_output_guard_never_publishes_a_non_finite_state():
         topics = [f"{ns}/odom", f"{ns}/modal_states", f"{ns}/fin_state", f"{ns}/imu"]
         subs = [listener.create_subscription(p.msg_type, t, lambda m: None, node.qos)
                 for p, t in zip((node.pub_odom, node.pub_modal, node.pub_fins, node.pub_imu), topics)]
-        end = time.monotonic() + 20
-        while time.monotonic() < end and not all(
-                p.get_subscription_count() for p in (node.pub_odom, node.pub_modal, node.pub_fins, node.pub_imu)):
-            time.sleep(0.02)
+        _wait_until(lambda: all(p.get_subscription_count()
+                                for p in (node.pub_odom, node.pub_modal, node.pub_fins, node.pub_imu)))
         node._publish_record(good)
         assert sent == topics
         sent.clear()
         listener.destroy_subscription(subs[1])                  # modal_states: no listener left
-        end = time.monotonic() + 20
-        while time.monotonic() < end and node.pub_modal.get_subscription_count():
-            time.sleep(0.02)
+        _wait_until(lambda: not node.pub_modal.get_subscription_count())
         node._publish_record(good)
         assert sent == [topics[0], *topics[2:]]
         x = node.cols["x"]
@@ -227,6 +230,8 @@ def test_the_output_guard_never_publishes_a_non_finite_state():
         node._publish_record(row)
         assert sent == [] and node._nonfinite == 4
         node._send = lambda pub, msg, now: sent.append(msg)
+        listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None, node.qos)
+        _wait_until(lambda: node.pub_diag.get_subscription_count() > 0)
         node._publish_diagnostics()
         env = next(s for s in sent[-1].status if s.name == f"{ns}/sim_node: envelope")
         assert env.level == DiagnosticStatus.ERROR and "4 non-finite states not published" in env.message
