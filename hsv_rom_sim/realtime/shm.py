@@ -37,8 +37,14 @@ import numpy as np
 
 from .spawn import Wake
 
-__all__ = ["Op", "Status", "Layout", "SharedSim", "Wake", "sweep_stale_blocks", "unlink_block",
+__all__ = ["Op", "Status", "StepperGone", "Layout", "SharedSim", "Wake", "sweep_stale_blocks", "unlink_block",
            "SHM_PREFIX", "SHM_DIR", "read_command", "POLICY_CODES"]
+
+
+class StepperGone(TimeoutError):
+    """The stepping process ended before it acknowledged a request (its end of the ack pipe is
+    closed): what a request that would never be answered raises at once, instead of waiting
+    out its timeout (a service manager's SIGTERM to the node's group reaches the stepper too)."""
 
 
 class Op:
@@ -268,6 +274,9 @@ class SharedSim:
             if spins > 200:                      # ~20 us of spinning, then sleep on the pipe
                 if self.ack is not None:
                     self.ack.wait(0.01)
+                    if self.ack.writer_gone and ctl[ACK_SEQ] != self._req:
+                        raise StepperGone(f"stepper did not acknowledge op {op}: the stepping process "
+                                          "has ended")
                 else:
                     time.sleep(0.0001)
                 if time.monotonic() > end:

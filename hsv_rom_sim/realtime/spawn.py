@@ -26,6 +26,7 @@ class Wake:
 
     def __init__(self, r: int | None, w: int | None) -> None:
         self.r, self.w = r, w
+        self.writer_gone = False          # the reading end saw end-of-file: the writer has exited
         for fd in (r, w):
             if fd is not None:
                 os.set_blocking(fd, False)
@@ -49,11 +50,13 @@ class Wake:
         try:
             while os.read(self.r, 4096):
                 pass
+            self.writer_gone = True       # b"": end of file, every writing end is closed
         except OSError:
-            pass
+            pass                          # EAGAIN: empty, the writer still there
 
     def wait(self, timeout_s: float) -> bool:
-        """True if poked (or the writer is gone) within ``timeout_s``; the pokes are drained."""
+        """True if poked (or the writer is gone: then :attr:`writer_gone`) within ``timeout_s``;
+        the pokes are drained."""
         if self.r is None:
             time.sleep(min(timeout_s, 0.0003))
             return False

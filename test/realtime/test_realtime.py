@@ -183,6 +183,21 @@ def test_orphaned_stepper_exits():
         sh.close()
 
 
+def test_a_request_to_a_stepper_that_has_ended_fails_at_once():
+    """Its end of the ack pipe closed: StepperGone (a TimeoutError) at once, not after the
+    request's timeout (what kept a node stopped by a group SIGTERM waiting 5 s)."""
+    sh, proc = _start()
+    try:
+        proc.terminate()                                # SIGTERM: the stepper ends its loop
+        assert proc.wait(10) == 0
+        t = time.monotonic()
+        with pytest.raises(S.StepperGone, match="has ended"):
+            sh.request(S.Op.STEP, 1, timeout_s=5.0)
+        assert time.monotonic() - t < 1.0
+    finally:
+        sh.close()
+
+
 def test_floor_loop():
     f = sched.floor_loop(1000.0, 0.3)
     assert f["lateness_us"].size == 300 and f["missed_steps"] == 0

@@ -258,7 +258,9 @@ def test_the_warning_was_logged_once(node):
 def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s, how):
     """SIGINT to the node, SIGINT to its process group (a terminal's Ctrl-C), SIGTERM to the
     node and to its group (a service manager stopping it: the stepping process gets it too), at
-    0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run)."""
+    0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run); gone
+    within 3 s of the signal (a group SIGTERM once took 5 s: the node waited out its EXIT request
+    to a stepper that the signal had already ended)."""
     import sys
     script = os.path.join(os.path.dirname(sys.executable), "sim_node")
     for exe in ([sys.executable, "-m", "hsv_rom_sim.ros.sim_node"], [script]):
@@ -266,6 +268,7 @@ def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s,
             continue
         p = start_node([], exe=exe, ns=unique_ns("sig"))
         time.sleep(after_s)
+        t_signal = time.monotonic()
         if how in ("ctrl-c", "group-sigterm"):
             os.killpg(p.pid, signal.SIGINT if how == "ctrl-c" else signal.SIGTERM)
         else:
@@ -275,5 +278,7 @@ def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s,
         except subprocess.TimeoutExpired:
             p.kill()
             raise
+        took_s = time.monotonic() - t_signal
         assert p.returncode == 0, (exe, out[-3000:])
         assert "Traceback" not in out, (exe, out[-3000:])
+        assert took_s < 3.0, (exe, f"exited {took_s:.2f} s after the signal", out[-3000:])
