@@ -304,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="publish /clock at HZ (default 40 when given without a value)")
     p.add_argument("-d", "--delay", type=float, default=0.0, metavar="S", help="sleep S seconds before playing")
     p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
-                   help="wait (up to --wait-timeout) until every publisher has N subscribers")
+                   help="wait (up to --wait-timeout) until every publisher has N subscribers (a subscriber "
+                        "matches a moment later: add --delay 0.5 for the first messages to arrive on time)")
     p.add_argument("--wait-timeout", type=float, default=10.0, metavar="S")
     p.add_argument("--spin-us", type=float, default=1000.0,
                    help="busy-wait up to this long before each deadline (default 1000, at most a quarter "

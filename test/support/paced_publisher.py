@@ -39,7 +39,7 @@ def main() -> int:
     end = time.monotonic() + 20
     while pub.get_subscription_count() < 1 and time.monotonic() < end:
         time.sleep(0.01)
-    time.sleep(0.3)                                  # as replay_node: matched, then a short settle
+    time.sleep(0.5)                                  # as the replay it is the floor of: matched, --delay 0.5
     perf = time.perf_counter_ns
     t0 = perf() + 2_000_000
     msgs = []
