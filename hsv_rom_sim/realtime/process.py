@@ -14,7 +14,7 @@ import json
 import subprocess
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from . import shm as S
 from .loop import StepperConfig, run_stepper
@@ -31,12 +31,15 @@ def start_stepper(cfg: StepperConfig, python: str | None = None, stderr: Any = N
 
 
 def wait_ready(shared: S.SharedSim, proc: StepperProcess | subprocess.Popen,
-               timeout_s: float = 60.0) -> None:
-    """Wait until the stepper wrote its first record; raise with its exit status if it died."""
+               timeout_s: float = 60.0, cancel: Callable[[], bool] | None = None) -> None:
+    """Wait until the stepper wrote its first record; raise with its exit status if it died, and
+    RuntimeError at once when ``cancel()`` turns true (the node was asked to stop meanwhile)."""
     end = time.monotonic() + timeout_s
     while shared.status == S.Status.STARTING or int(shared.ctl[S.HEAD]) < 0:
         if shared.status == S.Status.ERROR or proc.poll() is not None:
             raise RuntimeError(f"stepper failed to start (exit code {proc.poll()}); see its message above")
+        if cancel is not None and cancel():
+            raise RuntimeError("stopped while the stepper was starting")
         if time.monotonic() > end:
             raise TimeoutError(f"stepper not ready after {timeout_s} s")
         time.sleep(0.002)

@@ -115,18 +115,30 @@ class StepperProcess:
         self.configured = True
 
     def dismiss(self) -> None:
-        """End a stepper that was never configured (the node stops during start-up)."""
+        """End a stepper that was never configured (the node stops during start-up): end of file
+        on its stdin ends it once it reads it, i.e. after loading the compiled step (up to seconds
+        on a busy host), so one that has not gone within 0.2 s gets SIGTERM: standing by, it holds
+        nothing (no shared memory; numba writes its cache files whole, by rename)."""
         if self.proc.stdin is not None and not self.proc.stdin.closed:
             try:
                 self.proc.stdin.close()
             except OSError:
                 pass
+        self._end(first_wait_s=0.2)
+        self.close_pipes()
+
+    def _end(self, first_wait_s: float) -> None:
+        """Wait ``first_wait_s`` for the process to go, then SIGTERM, then SIGKILL after 5 s."""
+        try:
+            self.proc.wait(timeout=first_wait_s)
+            return
+        except subprocess.TimeoutExpired:
+            self.proc.terminate()
         try:
             self.proc.wait(timeout=5.0)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        self.close_pipes()
 
     def close_pipes(self) -> None:
         self.wake.close()
@@ -141,10 +153,14 @@ class StepperProcess:
             return
         if self.proc.poll() is not None:
             return
+        from .shm import Op, Status
+        if shared is None or shared.status == Status.STARTING:
+            # still loading its dynamics, not yet in its loop (where it would see Op.EXIT): SIGTERM
+            # (its loop's handler, or before it the default action; the node owns the shared block)
+            self._end(first_wait_s=0.0)
+            return
         try:
-            if shared is not None:
-                from .shm import Op
-                shared.request(Op.EXIT, timeout_s=5.0)
+            shared.request(Op.EXIT, timeout_s=5.0)
         except TimeoutError:
             self.proc.terminate()
         try:

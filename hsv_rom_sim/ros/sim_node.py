@@ -205,7 +205,7 @@ class SimNode(SimServices, Node):
         self.shared.write_command(self.gate.cmd)
         self.proc.configure(self.run.stepper_config(cfg, self.shared.name, lay, dynamics_spec(cfg)))
         try:
-            wait_ready(self.shared, self.proc, timeout_s=120.0)
+            wait_ready(self.shared, self.proc, timeout_s=120.0, cancel=stop_requested)
         except (RuntimeError, TimeoutError) as exc:
             self.exit_code = 4
             raise StartupError(f"stepping process: {exc}") from None

@@ -223,17 +223,41 @@ def test_low_latency_request_sets_the_slice_and_floor_loop_restores_it():
 
 def test_a_stepper_standing_by_ends_quietly_when_dismissed_and_ignores_sigint():
     """Spawned before the node reads its parameters (realtime/spawn.py): EOF on its stdin (the
-    node refused its parameters, or was stopped) ends it with code 0; SIGINT (a terminal's Ctrl-C
-    to the process group) does not touch it, also while it is still importing."""
+    node refused its parameters, or was stopped) ends it with code 0 once it reads it, and one
+    still loading the compiled step 0.2 s later is ended by SIGTERM, so a dismissal is prompt;
+    SIGINT (a terminal's Ctrl-C to the process group) does not touch it, also while it is still
+    importing."""
     from hsv_rom_sim.realtime.spawn import spawn_stepper
     sp = spawn_stepper(stderr=subprocess.PIPE)
     time.sleep(0.05)
     os.kill(sp.pid, signal.SIGINT)                    # during its imports
     time.sleep(0.5)
     assert sp.poll() is None
+    t = time.monotonic()
     sp.dismiss()
-    assert sp.returncode == 0
+    assert time.monotonic() - t < 2.0
+    assert sp.returncode in (0, -signal.SIGTERM)
     assert b"Traceback" not in sp.proc.stderr.read()
+    sp = spawn_stepper(stderr=subprocess.PIPE)        # standing by, its kernels loaded: EOF ends it, code 0
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _wait_channel(sp.pid) not in ("pipe", "unknown"):
+        time.sleep(0.05)
+    seen = _wait_channel(sp.pid)
+    sp.dismiss()
+    if seen == "pipe":                                # where the kernel says what a process waits on
+        assert sp.returncode == 0
+    assert b"Traceback" not in sp.proc.stderr.read()
+
+
+def _wait_channel(pid: int) -> str:
+    """"pipe" while the process blocks reading a pipe (its stdin: the kernels loaded), "other",
+    or "unknown" where /proc/PID/wchan says nothing (hidden or absent)."""
+    try:
+        with open(f"/proc/{pid}/wchan") as fh:
+            w = fh.read().strip()
+    except OSError:
+        return "unknown"
+    return "unknown" if w in ("", "0") else ("pipe" if "pipe" in w else "other")
 
 
 _ECHO = """

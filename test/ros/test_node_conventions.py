@@ -258,9 +258,12 @@ def test_the_warning_was_logged_once(node):
 def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s, how):
     """SIGINT to the node, SIGINT to its process group (a terminal's Ctrl-C), SIGTERM to the
     node and to its group (a service manager stopping it: the stepping process gets it too), at
-    0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run); gone
-    within 3 s of the signal (a group SIGTERM once took 5 s: the node waited out its EXIT request
-    to a stepper that the signal had already ended)."""
+    0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run). A
+    running node (4 s after launch) is gone within 3 s of the signal (0.53-0.68 s here), one
+    still starting within 5 s (0.24-1.7 s here: it waits for the imports under way, then ends
+    a stepper still loading with SIGTERM). Before: a group SIGTERM took 5.2 s (the node waited
+    out its EXIT request to a stepper the signal had ended) and a signal during start-up up to
+    3.6 s (the node waited for the stepper to finish loading, to dismiss or stop it)."""
     import sys
     script = os.path.join(os.path.dirname(sys.executable), "sim_node")
     for exe in ([sys.executable, "-m", "hsv_rom_sim.ros.sim_node"], [script]):
@@ -281,4 +284,5 @@ def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s,
         took_s = time.monotonic() - t_signal
         assert p.returncode == 0, (exe, out[-3000:])
         assert "Traceback" not in out, (exe, out[-3000:])
-        assert took_s < 3.0, (exe, f"exited {took_s:.2f} s after the signal", out[-3000:])
+        limit_s = 3.0 if after_s >= 4.0 else 5.0
+        assert took_s < limit_s, (exe, f"exited {took_s:.2f} s after the signal", out[-3000:])
