@@ -146,27 +146,25 @@ class StepperProcess:
 
     def shutdown(self, shared: Any) -> None:
         """End the run: dismissed if never configured, else asked to exit through ``shared``
-        (a SharedSim, or None), terminated if it does not answer and killed if it does not go.
-        The pipes stay open (close_pipes once the shared memory is closed)."""
+        (a SharedSim, or None) and given 10 s to go; terminated at once if it is still loading
+        its dynamics (not yet in its loop, where it would see Op.EXIT: SIGTERM meets its loop's
+        handler or, before it, the default action; the node owns the shared block) or does not
+        answer (StepperGone included); killed if it does not go. The pipes stay open
+        (close_pipes once the shared memory is closed)."""
         if not self.configured:
             self.dismiss()
             return
         if self.proc.poll() is not None:
             return
         from .shm import Op, Status
-        if shared is None or shared.status == Status.STARTING:
-            # still loading its dynamics, not yet in its loop (where it would see Op.EXIT): SIGTERM
-            # (its loop's handler, or before it the default action; the node owns the shared block)
-            self._end(first_wait_s=0.0)
-            return
-        try:
-            shared.request(Op.EXIT, timeout_s=5.0)
-        except TimeoutError:
-            self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10.0)
-        except Exception:   # noqa: BLE001 - last resort
-            self.proc.kill()
+        first_wait_s = 0.0
+        if shared is not None and shared.status != Status.STARTING:
+            try:
+                shared.request(Op.EXIT, timeout_s=5.0)
+                first_wait_s = 10.0
+            except TimeoutError:
+                pass
+        self._end(first_wait_s)
 
     # subprocess.Popen-like surface used by the node
     def wait(self, timeout: float | None = None) -> int:
