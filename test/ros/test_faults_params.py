@@ -159,16 +159,22 @@ def test_runtime_real_time_factor_and_diagnostics_rate(node):
     assert res[0].successful, res[0].reason
     try:
         time.sleep(0.5)
-        w0, d0 = time.monotonic(), len(lis.messages("/diagnostics"))
+        s0 = time.time()
         time.sleep(3.0)
-        w1, d1 = time.monotonic(), len(lis.messages("/diagnostics"))
-        # simulated time against arrival time, fitted over every state of the window: one late
-        # delivery at either end (host pauses of the listener) does not set the figure
-        got = [(w, _stamp(m)) for w, m in lis.arrivals("/odom") if w0 <= w <= w1]
+        s1 = time.time()
+        # judged by when the node sent each message (its source timestamp), fitted over every state
+        # of the window, once this listener has everything sent in it: at 3x the node sends ~600
+        # messages/s, which a Python listener on a slow host receives late (CI, 2026-12-24: a
+        # slope of 1.37 against arrival times)
+        for topic in ("/odom", "/diagnostics"):
+            lis.wait_for(lambda topic=topic: any(t > s1 for t, _ in lis.sent_at(topic)), 30,
+                         f"{topic} sent after the window")
+        got = [(t, _stamp(m)) for t, m in lis.sent_at("/odom") if s0 <= t <= s1]
         assert len(got) > 50, len(got)
         rate = float(np.polyfit(*np.array(got).T, 1)[0])
         assert 2.4 < rate < 3.6, rate
-        assert (d1 - d0) / (w1 - w0) > 14, (d1 - d0) / (w1 - w0)
+        n_diag = sum(1 for t, _ in lis.sent_at("/diagnostics") if s0 <= t <= s1)
+        assert n_diag / (s1 - s0) > 14, n_diag / (s1 - s0)
         s, v = _diag(lis, "sim_node: timing")
         assert v["real_time_factor_target"] == "3"
     finally:

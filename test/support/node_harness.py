@@ -154,7 +154,7 @@ class Listener:
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                               reliability=ReliabilityPolicy.RELIABLE)
         self.got: dict[str, list] = {}
-        self.arrived: dict[str, list[float]] = {}
+        self.sent: dict[str, list[float]] = {}
         self._clients: dict[str, Any] = {}
         self.lock = threading.Lock()
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -192,15 +192,15 @@ class Listener:
         """Keep what arrives on ``topic`` (resolved); on /diagnostics only the arrays of the nodes
         under test (a status named ``<ns>/...``), not those of other nodes in the domain."""
         self.got.setdefault(topic, [])
-        self.arrived.setdefault(topic, [])
+        self.sent.setdefault(topic, [])
         mine = self.ns + "/"
 
-        def cb(msg: Any, topic: str = topic) -> None:
+        def cb(msg: Any, info: Any, topic: str = topic) -> None:
             if topic == "/diagnostics" and not any(s.name.startswith(mine) for s in msg.status):
                 return
             with self.lock:
                 self.got[topic].append(msg)
-                self.arrived[topic].append(time.monotonic())
+                self.sent[topic].append(info["source_timestamp"] * 1e-9)
         self.node.create_subscription(cls, self.resolve(topic), cb, self.qos)
 
     def publisher(self, cls: Any, topic: str, qos: Any = None) -> Any:
@@ -218,10 +218,11 @@ class Listener:
         with self.lock:
             return list(self.got.get(topic, []))
 
-    def arrivals(self, topic: str) -> list[tuple[float, Any]]:
-        """(time.monotonic() at arrival, message) of everything received on ``topic``."""
+    def sent_at(self, topic: str) -> list[tuple[float, Any]]:
+        """(the publisher's source timestamp [s, system clock: time.time()], message) of everything
+        received on ``topic``: when the node sent it, whatever this listener's own delays."""
         with self.lock:
-            return list(zip(self.arrived.get(topic, []), self.got.get(topic, [])))
+            return list(zip(self.sent.get(topic, []), self.got.get(topic, [])))
 
     def wait_for(self, cond: Callable[[], bool], timeout: float, what: str = "condition") -> None:
         end = time.monotonic() + timeout
