@@ -490,7 +490,9 @@ class SimNode(SimServices, Node):
         assert self.shared is not None
         cfg = self.cfg
         st = self.shared.status
-        rtf, stepped = self._window.take(st == S.Status.RUNNING)
+        rtf, stepped = self._window.take(st == S.Status.RUNNING)   # the window restarts either way
+        if not self._wanted(self.pub_diag):
+            return
         env_st, env_steps = self.shared.envelope_status()
         halted = {S.Status.HELD: "held", S.Status.STOPPED: "stopped", S.Status.DIVERGED: "diverged"}
         rec = self.recorder
@@ -511,8 +513,7 @@ class SimNode(SimServices, Node):
             last_bag=self._last_bag)
         self.m_diag.header.stamp = self.get_clock().now().to_msg()
         self.m_diag.status = diagnostic_statuses(d)
-        if self._wanted(self.pub_diag):
-            self._send(self.pub_diag, self.m_diag, time.time_ns())
+        self._send(self.pub_diag, self.m_diag, time.time_ns())
 
     # ------------------------------------------------------------------ shutdown
     def close(self) -> int:
