@@ -4,9 +4,14 @@ A compiled rate is a **rate record**, a namedtuple of numpy arrays holding a mod
 work buffers), for whose type :func:`rate_into` has an implementation:
 
     rate_into(rec, x (n,), u (m,), out (n,))      out = x_dot at (x, u); allocates nothing
+    flow_into(rec, x (n,), u (m,), w (d,))        w = the form's flow variables at (x, u)
 
 Implementations are registered with ``numba.extending.overload`` next to the record type (this
-module: :data:`PolyRate`, the 1-step polynomial of the paper's form). Compiled code anywhere in
+module: :data:`PolyRate`, the 1-step polynomial of the paper's form). ``flow_into`` serves the
+fixed step's compiled envelope guard for a form that learns in flow variables (the envelope
+form: airspeed, alpha, beta...; :func:`record_flow_names` says which, in order); a form without
+them (PolyRate: its envelope is a box of [x; u]) has an implementation that writes nothing and is
+never called. Compiled code anywhere in
 the package (the fixed step in ``sim/kernels.py``) calls ``rate_into`` on whatever record it is
 given; numba specialises it per record type, and because the record carries data only, one build
 serves every model of that form and is kept on disk (``util/jit.py``). A ROM exposes its record as
@@ -37,7 +42,8 @@ from numba.extending import overload
 
 from ..util.jit import kernel_cache
 
-__all__ = ["poly_rate_point", "poly_rate_bound", "PolyRate", "rate_into", "rate_point", "monomial_runs", "poly_rate"]
+__all__ = ["poly_rate_point", "poly_rate_bound", "PolyRate", "rate_into", "flow_into", "record_flow_names",
+           "register_flow_names", "rate_point", "monomial_runs", "poly_rate"]
 
 #: The 1-step polynomial: ``idx`` (d,) int64 picks each polynomial input from [x; u]; ``center``,
 #: ``inv_hw`` (d,) map it to [-1, 1]; ``runs`` (R, 4) int64 the feature plan (dst, src, var, len);
@@ -48,6 +54,24 @@ PolyRate = namedtuple("PolyRate", ["idx", "center", "inv_hw", "runs", "C", "z", 
 def rate_into(rec: Any, x: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
     """out[:] = x_dot(x, u) of the compiled rate ``rec`` (numba code only; see the module docs)."""
     raise TypeError("rate_into is compiled code: call it from numba (or use rate_point)")
+
+
+def flow_into(rec: Any, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> None:
+    """w[:] = the flow variables (:func:`record_flow_names`) at (x, u) in still air (numba only)."""
+    raise TypeError("flow_into is compiled code: call it from numba")
+
+
+_FLOW_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def register_flow_names(record_type: type, names: tuple[str, ...]) -> None:
+    """Declare that ``flow_into`` of ``record_type`` computes the flow variables ``names`` (in order)."""
+    _FLOW_NAMES[record_type] = tuple(names)
+
+
+def record_flow_names(rec: Any) -> tuple[str, ...] | None:
+    """The flow variables ``flow_into(rec, ...)`` computes, or None (the record's form has none)."""
+    return _FLOW_NAMES.get(type(rec))
 
 
 def monomial_runs(exponents: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -169,6 +193,14 @@ with kernel_cache():
             def impl(rec, x, u, out):
                 _poly_rate_into(rec.idx, rec.center, rec.inv_hw, rec.runs, rec.C, rec.z, rec.feat,
                                 x, u, out)
+            return impl
+        return None
+
+    @overload(flow_into, jit_options={"cache": True})  # type: ignore[typeddict-unknown-key]
+    def _flow_into_poly(rec, x, u, w):  # pragma: no cover - compile-time dispatch
+        if getattr(rec, "instance_class", None) is PolyRate:
+            def impl(rec, x, u, w):      # no flow variables: the fixed step never asks for them
+                pass
             return impl
         return None
 

@@ -35,7 +35,8 @@ class Envelope:
     """Box check over named states and inputs.
 
     ``compiled_check``: the compiled step (sim/kernels.py) checks it through ``lo_all``/``hi_all``
-    (False for :class:`FlowEnvelope`, which the simulator checks in Python after the step).
+    (False for :class:`FlowEnvelope`, whose flow variables the compiled step checks only for a
+    rate record that computes them, sim.integrators.FixedStepSim; else Python after the step).
 
     ``names`` (d,) are the checked variables (box order, minus ``ignore`` and any box variable
     the model does not have); ``lo``, ``hi`` (d,) their widened bounds in SI units.
@@ -126,7 +127,8 @@ class FlowEnvelope(Envelope):
     ``flow_box`` and the listed states and inputs (theta, fins) inside ``state_box``, so that a
     departure is flagged where the model's inputs leave the training envelope, before it
     extrapolates. ``names`` are the flow variables then the states/inputs (same status, policies
-    and tolerance as :class:`Envelope`). Checked in Python after each (compiled) step."""
+    and tolerance as :class:`Envelope`). Checked by the compiled step when the model's rate record
+    computes the flow variables (sim/kernels.py, :meth:`flow_checks`), else in Python after it."""
 
     def __init__(self, flow: Callable[[np.ndarray, np.ndarray], np.ndarray], flow_names: Sequence[str],
                  flow_box: SampleBox, state_box: SampleBox, state_names: Sequence[str],
@@ -175,8 +177,19 @@ class FlowEnvelope(Envelope):
         self.unchecked = tuple(free)
         self._flow_point = flow_point
         self._fchecks = [(int(c), float(a), float(b)) for c, a, b in zip(self._fcols, flo, fhi)]
+        self._fnames, self._flo, self._fhi = tuple(fnames), flo, fhi
         #: the flow variables are not in [x; u]: -1 marks them in point_index
         self.point_index = np.concatenate([np.full(self._nf, -1, dtype=np.intp), self.point_index])
+
+    def checks_flow_of(self, names: Sequence[str]) -> bool:
+        """Whether every flow variable this guard checks is among ``names``."""
+        return set(self._fnames) <= set(names)
+
+    def flow_checks(self, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(cols (f,) int64 of the checked flow variables in ``names``, lo (f,), hi (f,)): the
+        flow part of :meth:`inside_point` for a compiled step whose flow vector is ``names``."""
+        cols = np.array([list(names).index(n) for n in self._fnames], dtype=np.int64)
+        return cols, np.array(self._flo, dtype=float), np.array(self._fhi, dtype=float)
 
     def values(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)

@@ -20,92 +20,49 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from ..plants.flow import VehicleDispersion
 from .actuator import IDEAL_ACTUATOR, FinActuator
-from .air import AirSource, AirSpec
-from .envelope import Envelope
+from .air import AirSource
+from .capabilities import (RateFn, accepts_air, accepts_vehicle, check_air, check_air_spec, compiled_rate,
+                           vehicle_rates)
+from .envelope import Envelope, FlowEnvelope
 
 __all__ = ["rk4_step", "rk4_step_batch", "step_batch", "StepStatus", "FixedStepSim", "Trajectory",
            "simulate_rk4", "simulate_rk4_batch", "integrate_rk45", "step_params", "compiled_rate",
            "accepts_air", "check_air", "check_air_spec", "accepts_vehicle", "vehicle_rates"]
 
-RateFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: int, m: int,
+                flow_names: Sequence[str] | None = None) -> Any:
+    """The :class:`sim.kernels.StepParams` of an actuator, an envelope (or None) and ``dt``.
 
-
-def compiled_rate(dyn: Any) -> Any:
-    """The dynamics' compiled rate record (rom/kernels.py's protocol), or None: a model loaded
-    with numba offers one as ``compiled``; plants, bare callables and the numpy path do not."""
-    return getattr(dyn, "compiled", None)
-
-
-def accepts_air(dyn: Any) -> bool:
-    """Whether the dynamics take the air (sim/air.py) in their rates: ``rate(x, u, air=a (9,))``,
-    ``rates(X, U, air=A (N, 9))``; they say so with ``accepts_air = True``."""
-    return bool(getattr(dyn, "accepts_air", False))
-
-
-def check_air(dyn: Any, air: AirSource | None) -> AirSource | None:
-    """``air`` when it moves and the dynamics take it; None for still air (today's step, bit for
-    bit); a ValueError naming the parameters when the air moves and the dynamics cannot take it."""
-    if air is None or air.spec.still:
-        return None
-    check_air_spec(dyn, air.spec)
-    return air
-
-
-def check_air_spec(dyn: Any, spec: AirSpec) -> None:
-    """ValueError naming the parameters when ``spec`` moves the air and ``dyn`` cannot take it."""
-    if not spec.still and not accepts_air(dyn):
-        form = getattr(dyn, "form", None) or type(dyn).__name__
-        raise ValueError(f"turbulence, gusts, wind_ned_mps: the dynamics ({form}) take no air: their "
-                         f"inputs are the states themselves (the paper's form); fly the envelope model "
-                         f"(its flow variables see the air-relative motion) or plant:=reference")
-
-
-def accepts_vehicle(dyn: Any) -> bool:
-    """Whether the dynamics take a dispersed vehicle (plants/flow.py VehicleDispersion) in their
-    rates, ``rates(X, U, air=..., vehicle=...)``; they say so with ``accepts_vehicle = True``."""
-    return bool(getattr(dyn, "accepts_vehicle", False))
-
-
-def vehicle_rates(dyn: Any, rates: RateFn, vehicle: VehicleDispersion | None, n_runs: int) -> RateFn:
-    """``rates`` of N = ``n_runs`` runs flown with ``vehicle`` (one vehicle, or one per run):
-    ``rates`` itself for None (today's step, bit for bit); a ValueError naming the fields when
-    the dynamics cannot take a vehicle or the runs do not match."""
-    if vehicle is None:
-        return rates
-    if not accepts_vehicle(dyn):
-        form = getattr(dyn, "form", None) or type(dyn).__name__
-        raise ValueError(f"vehicle (mass, inertia, CG, coefficient dispersions): the dynamics ({form}) "
-                         f"have no exact rigid-body part to take them (the paper's form learns the rates "
-                         f"themselves); fly the envelope model or the reference plant")
-    if vehicle.n_runs not in (None, n_runs):
-        raise ValueError(f"vehicle: {vehicle.n_runs} dispersed vehicles for {n_runs} runs")
-    v = vehicle
-
-    def rates_of_vehicle(X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None) -> np.ndarray:
-        return rates(X, U, air=air, vehicle=v)  # type: ignore[call-arg]
-    return rates_of_vehicle
-
-
-def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: int, m: int) -> Any:
-    """The :class:`sim.kernels.StepParams` of an actuator, an envelope (or None) and ``dt``."""
+    A :class:`FlowEnvelope` is checked by the compiled step when ``flow_names`` (the flow
+    variables the rate record's ``flow_into`` computes, rom.kernels.record_flow_names) holds its
+    flow variables; else its state and input box only (the caller checks the flow)."""
     from .kernels import StepParams
     L, lag, r = actuator.kernel_params(dt)
+    fcol, flo, fhi, nflow = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), 0
     if envelope is None:
         lo_all, hi_all = np.full(n + m, -np.inf), np.full(n + m, np.inf)
         lo = hi = np.zeros(0)
         eidx = np.zeros(0, dtype=np.int64)
+    elif isinstance(envelope, FlowEnvelope):     # the box part here; the status is the caller's
+        lo_all, hi_all = envelope.lo_all, envelope.hi_all
+        lo = hi = np.zeros(0)
+        eidx = np.zeros(0, dtype=np.int64)
+        if flow_names is not None:
+            fcol, flo, fhi = envelope.flow_checks(flow_names)
+            nflow = len(flow_names)
     else:
         lo_all, hi_all, lo, hi = envelope.lo_all, envelope.hi_all, envelope.lo, envelope.hi
         eidx = np.asarray(envelope.point_index, dtype=np.int64)
     c = np.ascontiguousarray
     return StepParams(float(dt), L, lag, r, c(lo_all, dtype=float), c(hi_all, dtype=float),
-                      c(lo, dtype=float), c(hi, dtype=float), c(eidx))
+                      c(lo, dtype=float), c(hi, dtype=float), c(eidx), c(fcol, dtype=np.int64),
+                      c(flo, dtype=float), c(fhi, dtype=float), int(nflow))
 
 
 def rk4_step(rate: RateFn, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
@@ -219,6 +176,8 @@ class FixedStepSim:
             else:
                 self._rec = None                   # the generic step passes air= to the rates
         self._act_key: tuple | None = None
+        self._flow_compiled = False
+        self._krun: Any = None
         self.dt = float(dt)
         self.actuator = actuator
         self.envelope = envelope
@@ -228,6 +187,13 @@ class FixedStepSim:
     def compiled_record(self) -> Any:
         """The compiled-rate record this run steps with (its own copy with air or a vehicle), or None."""
         return self._rec
+
+    @property
+    def flow_guard_compiled(self) -> bool:
+        """Whether the compiled step checks the envelope's flow guard itself (a FlowEnvelope on a
+        record that computes its flow variables), instead of Python after it."""
+        self._params()
+        return self._flow_compiled
 
     def reset(self, x0: np.ndarray, fins0: np.ndarray) -> None:
         """Back to t = 0 at (x0, fins0), fin rates zero."""
@@ -294,8 +260,11 @@ class FixedStepSim:
         FR = np.empty((K + 1, m)) if FR is None else FR
         X[0], F[0], FR[0] = self.x, self.fins, self.fin_rate
         if self._rec is not None and self.envelope is None and self.air is None:
-            from .kernels import run
-            k = run(self._rec, self._params(), self.x, self.fins, cmds, X, F, FR)
+            if self._krun is None:
+                from .kernels import run
+                self._krun = run
+            self._params()
+            k = self._krun(self._rec, self._prm_t, self.x, self.fins, cmds, X, F, FR)
             if k:
                 self.x, self.fins, self.fin_rate = X[k].copy(), F[k].copy(), FR[k].copy()
                 self.k += k
@@ -337,21 +306,40 @@ class FixedStepSim:
         act, env = self.actuator, self.envelope
         key = self._act_key
         if key is None or key[0] is not act or key[1] is not env:   # swapped by the stepper
-            checked = env if env is None or env.compiled_check else None
-            self._prm = step_params(act, checked, self.dt, self.x.size, self.fins.size)
+            names = self._compiled_flow(env)
+            self._flow_compiled = names is not None
+            checked = env if env is None or env.compiled_check or names is not None else None
+            self._prm = step_params(act, checked, self.dt, self.x.size, self.fins.size, names)
+            self._prm_t = tuple(self._prm)          # what the compiled calls take
             self._act_key = (act, env)
         return self._prm
+
+    def _compiled_flow(self, env: Envelope | None) -> tuple[str, ...] | None:
+        """The flow variables of the record when the compiled step checks ``env``'s flow guard
+        (the record computes them, rom.kernels.flow_into, from the inertial velocities as
+        :meth:`FlowEnvelope.inside_point` does, in moving air too), else None."""
+        if not isinstance(env, FlowEnvelope) or self._rec is None:
+            return None
+        from ..rom.kernels import record_flow_names
+        names = record_flow_names(self._rec)
+        return names if names is not None and env.checks_flow_of(names) else None
 
     def _step_compiled(self, cmd: np.ndarray) -> StepStatus:
         """:meth:`step` through the compiled step (sim/kernels.py): the same arithmetic,
         envelope status included, in one call."""
         from .kernels import step
         env = self.envelope
-        x, fins, fin_rate, code, st, nout = step(self._rec, self._params(), self.x, self.fins,
+        self._params()
+        x, fins, fin_rate, code, st, nout = step(self._rec, self._prm_t, self.x, self.fins,
                                                  np.asarray(cmd, dtype=float))
         if code == 2:
             self.status = StepStatus.DIVERGED
             return self.status
+        if env is not None and self._flow_compiled:          # the flow guard, checked compiled
+            if code == 0:
+                return self._take(x, fins, fin_rate, None, 0)
+            st = env.status(x, fins)
+            return self._take(x, fins, fin_rate, st, int(np.count_nonzero(st)))
         if env is not None and not env.compiled_check:        # the flow guard: checked here
             if env.inside_point(x, fins):
                 return self._take(x, fins, fin_rate, None, 0)

@@ -11,7 +11,10 @@ every model (util/jit.py).
 :data:`StepParams` carries what a step needs besides the state: dt, the actuator (L position limit
 [rad], lag factor 1 - exp(-dt / tau) (-1: no lag), r = rate limit x dt [rad]) and the envelope
 (lo_all/hi_all (n+m,) bounds over [x; fins], +-inf where unchecked; lo/hi (d,) and eidx (d,) the
-checked variables and their indexes in [x; fins]).
+checked variables and their indexes in [x; fins]) and the flow guard of an envelope-form ROM
+(fcol (f,) the checked flow variables among the nflow that the record's ``flow_into`` computes,
+flo/fhi (f,) their bounds; f = 0: none; a step outside it has code 1 and leaves the status to
+the caller, which knows the guard's variables).
 """
 from __future__ import annotations
 
@@ -21,12 +24,14 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..rom.kernels import rate_into
+from ..rom.kernels import flow_into, rate_into
 from ..util.jit import kernel_cache
 
 __all__ = ["StepParams", "step", "run", "rk4_point", "dryden_block"]
 
-StepParams = namedtuple("StepParams", ["dt", "L", "lag", "r", "lo_all", "hi_all", "lo", "hi", "eidx"])
+StepParams = namedtuple("StepParams", ["dt", "L", "lag", "r", "lo_all", "hi_all", "lo", "hi", "eidx",
+                                       "fcol", "flo", "fhi", "nflow"])
+_EIDX = StepParams._fields.index("eidx")
 
 with kernel_cache():
     @njit(cache=True)
@@ -56,14 +61,13 @@ with kernel_cache():
         return np.isfinite(s)
 
     @njit(cache=True)
-    def _rk4(rec, x, u, dt):  # pragma: no cover - compiled
-        # the classical RK4 step of sim.integrators.rk4_step, operation for operation
+    def _rk4_into(rec, x, u, dt, xs):  # pragma: no cover - compiled
+        # the classical RK4 step of sim.integrators.rk4_step, operation for operation, into xs
         n = x.shape[0]
         k1 = np.empty(n)
         k2 = np.empty(n)
         k3 = np.empty(n)
         k4 = np.empty(n)
-        xs = np.empty(n)
         h2 = 0.5 * dt
         rate_into(rec, x, u, k1)
         for i in range(n):
@@ -78,25 +82,31 @@ with kernel_cache():
         c = dt / 6.0
         for i in range(n):
             xs[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+
+    @njit(cache=True)
+    def _rk4(rec, x, u, dt):  # pragma: no cover - compiled
+        xs = np.empty(x.shape[0])
+        _rk4_into(rec, x, u, dt, xs)
         return xs
 
     @njit(cache=True)
-    def _step(rec, p, x, fins, cmd):  # pragma: no cover - compiled
-        # (x', fins', fin_rate, code, status int8 (d,), outside count): code 0 inside, 1 outside,
-        # 2 x' not finite
+    def _step(rec, pt, x, fins, cmd, xn, new, fr, st):  # pragma: no cover - compiled
+        # one step into xn (n,), new, fr (m,) and the envelope status st (d,) int8; returns
+        # (code, outside count): code 0 inside, 1 outside, 2 x' not finite. pt: the StepParams
+        # as a plain tuple (numba unboxes a plain tuple ~1.7 us faster than a namedtuple)
+        p = StepParams(*pt)
         n = x.shape[0]
         m = fins.shape[0]
         d = p.eidx.shape[0]
         dt = p.dt
-        new = np.empty(m)
         _actuate(fins, cmd, p.L, p.lag, p.r, new)
-        xn = _rk4(rec, x, new, dt)
-        fr = np.empty(m)
+        _rk4_into(rec, x, new, dt, xn)
         for i in range(m):
             fr[i] = (new[i] - fins[i]) / dt
-        st = np.zeros(d, dtype=np.int8)
+        for k in range(d):
+            st[k] = 0
         if not _finite_sum(xn):
-            return xn, new, fr, 2, st, 0
+            return 2, 0
         code = 0
         for i in range(n):
             if not (xn[i] >= p.lo_all[i] and xn[i] <= p.hi_all[i]):
@@ -104,6 +114,14 @@ with kernel_cache():
         for i in range(m):
             if not (new[i] >= p.lo_all[n + i] and new[i] <= p.hi_all[n + i]):
                 code = 1
+        nf = p.fcol.shape[0]
+        if nf > 0:                   # the flow guard: the model's flow variables (NaN is outside)
+            w = np.empty(p.nflow)
+            flow_into(rec, xn, new, w)
+            for k in range(nf):
+                v = w[p.fcol[k]]
+                if not (p.flo[k] <= v and v <= p.fhi[k]):
+                    code = 1
         nout = 0
         if code == 1:                # Envelope.status: -1 below lo, +1 above hi or NaN
             for k in range(d):
@@ -117,13 +135,14 @@ with kernel_cache():
                 st[k] = s
                 if s != 0:
                     nout += 1
-        return xn, new, fr, code, st, nout
+        return code, nout
 
     @njit(cache=True)
-    def _run(rec, p, x0, fins0, cmds, X, F, FR):  # pragma: no cover - compiled
+    def _run(rec, pt, x0, fins0, cmds, X, F, FR):  # pragma: no cover - compiled
         # a whole fixed-step run (no envelope policy): per step the actuator, then RK4 with the
         # fins held; stops before a step whose state is not finite. Returns the steps taken;
-        # X, F, FR rows 1..steps are written.
+        # X, F, FR rows 1..steps are written. pt: the StepParams as a plain tuple (as _step)
+        p = StepParams(*pt)
         K, m = cmds.shape
         n = x0.shape[0]
         x = x0.copy()
@@ -176,18 +195,24 @@ with kernel_cache():
                 xn[r, i] = x[i]
 
 
-def step(rec: Any, p: StepParams, x: np.ndarray, fins: np.ndarray, cmd: np.ndarray
+def step(rec: Any, p: StepParams | tuple, x: np.ndarray, fins: np.ndarray, cmd: np.ndarray
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, int]:
     """One fixed step: (x', fins', fin_rate, code, envelope status int8 (d,), outside count);
-    code 0 inside, 1 outside, 2 x' not finite."""
-    return _step(rec, p, x, fins, cmd)
+    code 0 inside, 1 outside, 2 x' not finite. ``p``: the StepParams or ``tuple(p)``. The
+    outputs are new arrays, written by the compiled step (numba boxes no arrays on return)."""
+    pt = p if type(p) is tuple else tuple(p)
+    xn, new, fr = np.empty(x.shape[0]), np.empty(fins.shape[0]), np.empty(fins.shape[0])
+    st = np.empty(pt[_EIDX].shape[0], dtype=np.int8)
+    code, nout = _step(rec, pt, x, fins, cmd, xn, new, fr, st)
+    return xn, new, fr, code, st, nout
 
 
-def run(rec: Any, p: StepParams, x0: np.ndarray, fins0: np.ndarray, cmds: np.ndarray,
+def run(rec: Any, p: StepParams | tuple, x0: np.ndarray, fins0: np.ndarray, cmds: np.ndarray,
         X: np.ndarray, F: np.ndarray, FR: np.ndarray) -> int:
     """A whole fixed-step run of commands (K, m): rows 1..k of X (K+1, n), F, FR (K+1, m)
-    written; returns k, the steps taken (< K: the next state was not finite)."""
-    return int(_run(rec, p, x0, fins0, cmds, X, F, FR))
+    written; returns k, the steps taken (< K: the next state was not finite). ``p``: the
+    StepParams or ``tuple(p)`` (what the compiled code takes; a caller may keep it)."""
+    return int(_run(rec, p if type(p) is tuple else tuple(p), x0, fins0, cmds, X, F, FR))
 
 
 def rk4_point(rec: Any, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:

@@ -242,6 +242,33 @@ def test_flow_guard_flags_sideslip_before_the_states_do(model) -> None:
     assert sim.step(u0) == StepStatus.OK
 
 
+def test_compiled_flow_guard_decides_as_the_python_guard(model) -> None:
+    """The compiled step checks the flow guard itself (sim/kernels.py, flow_into): after one step
+    from each of 300 points (some outside), its verdict and status are the Python guard's on the
+    state and fins it reached."""
+    dyn = RomDynamics(model)
+    env = make_envelope(dyn, policy="warn")
+    X, U = _envelope_points(model, 300, 17)
+    X = X + np.random.default_rng(2).normal(size=X.shape) * 0.05 * np.abs(X).max(0)
+    sim = FixedStepSim(dyn, 1e-3, X[0], U[0], envelope=env)
+    assert sim.flow_guard_compiled == (dyn.compiled is not None)     # numba: the compiled check
+    outside = 0
+    for x, u in zip(X, U):
+        sim.reset(x, u)
+        st = sim.step(u)
+        if st == StepStatus.DIVERGED:
+            continue
+        py_inside = env.inside_point(sim.x, sim.fins)
+        assert (st == StepStatus.OK) == py_inside and (st == StepStatus.OUTSIDE) == (not py_inside)
+        if py_inside:
+            assert not np.any(sim.env_status) and sim.n_outside == 0
+        else:
+            assert np.array_equal(sim.env_status, env.status(sim.x, sim.fins))
+            assert sim.n_outside == np.count_nonzero(sim.env_status) > 0
+        outside += not py_inside
+    assert 0 < outside < 300
+
+
 def test_chain_envelope_form_trains_and_flies(tmp_path) -> None:
     """The second plant: spring forces learned (cubic: exact), Newton's law exact."""
     m = hs.train(CONFIG / "train_chain_envelope.yaml")

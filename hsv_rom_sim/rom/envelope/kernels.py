@@ -25,11 +25,16 @@ coefficients become k C + b before step 4, the moments are moved to the CG (M - 
 mass and inertias scaled in step 5, as rigid.py's ``rates_thrust`` and ``disperse_loads``. An
 empty row (the record's ``veh``, and a batch without a dispersion) is the nominal arithmetic.
 
+**Flow guard** (``flow_into``, the fixed step's compiled envelope check): the flow variables of
+plants/ic3x/rigid.py's ``flow_point`` (V, alpha, beta, p, q, r, h, the bending states, the fin
+mixes P Y R S; from the inertial velocities, as the guard takes them), in its scalar arithmetic.
+
 The numpy model (model.py) computes the same quantities through ``alpha, beta`` and agrees with
 this to rounding (a test, 1e-12 relative).
 """
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 from typing import Any
 
@@ -38,8 +43,9 @@ import numpy as np
 from numba import njit, prange
 from numba.extending import overload
 
+from ...plants.ic3x.rigid import FLOW_NAMES
 from ...util.jit import kernel_cache
-from ..kernels import monomial_runs, rate_into
+from ..kernels import flow_into, monomial_runs, rate_into, register_flow_names
 
 __all__ = ["EnvRate", "env_rate", "rate_point", "rates_batch", "with_air", "vehicle_rows", "VEHICLE_WIDTH"]
 
@@ -122,7 +128,32 @@ with kernel_cache():
             cl[outs[i]] = s0
             i += 1
 
-    @njit(cache=True)
+    @njit(cache=True, inline="always")
+    def _env_flow_into(rec, x, u, w):  # pragma: no cover - compiled
+        # plants/ic3x/rigid.py RigidBodyModal.flow_point, operation for operation
+        u_ = x[0]
+        v_ = x[1]
+        w_ = x[2]
+        V = math.sqrt(u_ * u_ + v_ * v_ + w_ * w_)
+        w[0] = V
+        w[1] = math.atan(w_ / u_) if u_ != 0.0 else math.copysign(math.pi / 2, w_)
+        w[2] = math.asin(v_ / V) if V > 0.0 and abs(v_) <= V else math.nan
+        w[3] = x[3]
+        w[4] = x[4]
+        w[5] = x[5]
+        w[6] = rec.prm[9] - x[8]
+        for i in range(4):
+            w[7 + i] = x[12 + i]
+        f1 = u[0]
+        f2 = u[1]
+        f3 = u[2]
+        f4 = u[3]
+        w[11] = 0.5 * (f1 + f2 + f3 + f4)
+        w[12] = 0.5 * (-f1 + f2 - f3 + f4)
+        w[13] = 0.5 * (f1 + f2 - f3 - f4)
+        w[14] = 0.5 * (f1 - f2 - f3 + f4)
+
+    @njit(cache=True, inline="always")
     def _env_rate_into(rec, x, u, out):  # pragma: no cover - compiled
         _env_rate_buf(rec, x, u, rec.air, rec.veh, out, rec.feat, rec.z, rec.cl)
 
@@ -139,7 +170,7 @@ with kernel_cache():
                 _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
                               out[i], feat, z, cl)
 
-    @njit(cache=True)
+    @njit(cache=True, inline="always")
     def _env_rate_buf(rec, x, u, air, veh, out, feat, z, cl):  # pragma: no cover - compiled
         prm = rec.prm
         lay = rec.lay
@@ -195,12 +226,16 @@ with kernel_cache():
         V = np.sqrt(ua * ua + va * va + wa * wa)
         h = h0 - x[8]
         H = 6356766.0 * h / (6356766.0 + h)
-        Tk = lay[0, 1]
-        pr = lay[0, 2] * np.exp(-9.80665 * (H - lay[0, 0]) / (287.05287 * lay[0, 1]))
-        for i in range(1, lay.shape[0]):
+        j = 0                            # the layer: the last whose base H reaches (as the
+        for i in range(1, lay.shape[0]):     # plant's loop, which overwrites), computed once
             if H >= lay[i, 0]:
-                Tk = lay[i, 1] + lay[i, 3] * (H - lay[i, 0])
-                pr = lay[i, 2] * (lay[i, 1] / Tk) ** (9.80665 / (287.05287 * lay[i, 3]))
+                j = i
+        if j == 0:
+            Tk = lay[0, 1]
+            pr = lay[0, 2] * np.exp(-9.80665 * (H - lay[0, 0]) / (287.05287 * lay[0, 1]))
+        else:
+            Tk = lay[j, 1] + lay[j, 3] * (H - lay[j, 0])
+            pr = lay[j, 2] * (lay[j, 1] / Tk) ** (9.80665 / (287.05287 * lay[j, 3]))
         rho = pr / (287.05287 * Tk)
         qb = 0.5 * rho * V * V
         z[0] = (V - c[0]) * ihw[0]
@@ -284,11 +319,22 @@ with kernel_cache():
             return impl
         return None
 
+    @overload(flow_into, jit_options={"cache": True})  # type: ignore[typeddict-unknown-key]
+    def _flow_into_env(rec, x, u, w):  # pragma: no cover - compile-time dispatch
+        if getattr(rec, "instance_class", None) is EnvRate:
+            def impl(rec, x, u, w):
+                _env_flow_into(rec, x, u, w)
+            return impl
+        return None
+
     @njit(cache=True)
     def _rate_point(rec, x, u):  # pragma: no cover - compiled
         out = np.empty(x.shape[0])
         rate_into(rec, x, u, out)
         return out
+
+
+register_flow_names(EnvRate, FLOW_NAMES)
 
 
 def rates_batch(rec: Any, X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
