@@ -61,13 +61,10 @@ with kernel_cache():
         return np.isfinite(s)
 
     @njit(cache=True)
-    def _rk4_into(rec, x, u, dt, xs):  # pragma: no cover - compiled
+    def _rk4_work(rec, x, u, dt, xs, k1, k2, k3, k4):  # pragma: no cover - compiled
         # the classical RK4 step of sim.integrators.rk4_step, operation for operation, into xs
+        # (the stage rates in the work buffers k1..k4 (n,))
         n = x.shape[0]
-        k1 = np.empty(n)
-        k2 = np.empty(n)
-        k3 = np.empty(n)
-        k4 = np.empty(n)
         h2 = 0.5 * dt
         rate_into(rec, x, u, k1)
         for i in range(n):
@@ -82,6 +79,11 @@ with kernel_cache():
         c = dt / 6.0
         for i in range(n):
             xs[i] = x[i] + c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+
+    @njit(cache=True)
+    def _rk4_into(rec, x, u, dt, xs):  # pragma: no cover - compiled
+        n = x.shape[0]
+        _rk4_work(rec, x, u, dt, xs, np.empty(n), np.empty(n), np.empty(n), np.empty(n))
 
     @njit(cache=True)
     def _rk4(rec, x, u, dt):  # pragma: no cover - compiled
@@ -146,22 +148,26 @@ with kernel_cache():
         K, m = cmds.shape
         n = x0.shape[0]
         x = x0.copy()
+        xn = np.empty(n)
+        k1 = np.empty(n)             # work buffers, once per run
+        k2 = np.empty(n)
+        k3 = np.empty(n)
+        k4 = np.empty(n)
         fins = fins0.copy()
         new = np.empty(m)
         for k in range(K):
             _actuate(fins, cmds[k], p.L, p.lag, p.r, new)
-            xn = _rk4(rec, x, new, p.dt)
+            _rk4_work(rec, x, new, p.dt, xn, k1, k2, k3, k4)
             if not _finite_sum(xn):
                 return k
             for i in range(n):
                 X[k + 1, i] = xn[i]
+                x[i] = xn[i]
             for i in range(m):
                 F[k + 1, i] = new[i]
                 FR[k + 1, i] = (new[i] - fins[i]) / p.dt
                 fins[i] = new[i]
-            x = xn
         return K
-
 
     @njit(cache=True)
     def _dryden(Phi, G, C, x0, w, y, xn):  # pragma: no cover - compiled
