@@ -177,7 +177,6 @@ class FixedStepSim:
                 self._rec = None                   # the generic step passes air= to the rates
         self._act_key: tuple | None = None
         self._flow_compiled = False
-        self._krun: Any = None
         self.dt = float(dt)
         self.actuator = actuator
         self.envelope = envelope
@@ -260,11 +259,8 @@ class FixedStepSim:
         FR = np.empty((K + 1, m)) if FR is None else FR
         X[0], F[0], FR[0] = self.x, self.fins, self.fin_rate
         if self._rec is not None and self.envelope is None and self.air is None:
-            if self._krun is None:
-                from .kernels import run
-                self._krun = run
-            self._params()
-            k = self._krun(self._rec, self._prm_t, self.x, self.fins, cmds, X, F, FR)
+            from .kernels import run
+            k = run(self._rec, self._params(), self.x, self.fins, cmds, X, F, FR)
             if k:
                 self.x, self.fins, self.fin_rate = X[k].copy(), F[k].copy(), FR[k].copy()
                 self.k += k
@@ -309,8 +305,8 @@ class FixedStepSim:
             names = self._compiled_flow(env)
             self._flow_compiled = names is not None
             checked = env if env is None or env.compiled_check or names is not None else None
-            self._prm = step_params(act, checked, self.dt, self.x.size, self.fins.size, names)
-            self._prm_t = tuple(self._prm)          # what the compiled calls take
+            # kept as the plain tuple the compiled calls take (sim/kernels.step, run)
+            self._prm = tuple(step_params(act, checked, self.dt, self.x.size, self.fins.size, names))
             self._act_key = (act, env)
         return self._prm
 
@@ -329,19 +325,14 @@ class FixedStepSim:
         envelope status included, in one call."""
         from .kernels import step
         env = self.envelope
-        self._params()
-        x, fins, fin_rate, code, st, nout = step(self._rec, self._prm_t, self.x, self.fins,
+        x, fins, fin_rate, code, st, nout = step(self._rec, self._params(), self.x, self.fins,
                                                  np.asarray(cmd, dtype=float))
         if code == 2:
             self.status = StepStatus.DIVERGED
             return self.status
-        if env is not None and self._flow_compiled:          # the flow guard, checked compiled
-            if code == 0:
-                return self._take(x, fins, fin_rate, None, 0)
-            st = env.status(x, fins)
-            return self._take(x, fins, fin_rate, st, int(np.count_nonzero(st)))
-        if env is not None and not env.compiled_check:        # the flow guard: checked here
-            if env.inside_point(x, fins):
+        if env is not None and not env.compiled_check:        # the flow guard: the compiled
+            # step's verdict when it checked it (then code 1 is outside), else checked here
+            if (code == 0) if self._flow_compiled else env.inside_point(x, fins):
                 return self._take(x, fins, fin_rate, None, 0)
             st = env.status(x, fins)
             return self._take(x, fins, fin_rate, st, int(np.count_nonzero(st)))
