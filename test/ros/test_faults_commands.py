@@ -80,6 +80,24 @@ def _diag_counts(lis):
     return {}
 
 
+def _settled_diag_counts(lis, quiet_s: float = 0.5, timeout_s: float = 15.0):
+    """The commands counters once the node has taken every command sent: no command is sent any
+    more, so counters that hold while at least 10 newer /diagnostics arrive (40 Hz: ~0.25 s) over
+    ``quiet_s`` are final, however far behind a busy host left the node's executor."""
+    end = time.monotonic() + timeout_s
+    key, since, n_since = None, time.monotonic(), 0
+    while time.monotonic() < end:
+        d = _diag_counts(lis)
+        n = len(lis.messages("/diagnostics"))
+        k = (d.get("accepted"), d.get("rejected"))
+        if k != key:
+            key, since, n_since = k, time.monotonic(), n
+        elif time.monotonic() - since >= quiet_s and n - n_since >= 10:
+            return d
+        time.sleep(0.02)
+    raise AssertionError(f"the command counters did not settle within {timeout_s} s (last {key})")
+
+
 class Oracle:
     """The node's validation rules, independently: expected counters and the held command."""
 
@@ -334,10 +352,9 @@ def test_a_10_khz_burst_for_10_s_keeps_the_node_stepping_and_counts_every_comman
     for _ in range(50):
         node["pub"].publish(Float64MultiArray(data=[math.nan] * 4))
         node["pub"].publish(Float64MultiArray(data=[]))
-    time.sleep(0.5)
+    d = _settled_diag_counts(lis)                    # every command above taken (a busy host lags)
     fins = np.array(lis.messages("/fin_state")[-1].position)
     np.testing.assert_array_equal(fins, u0)
-    d = _diag_counts(lis)
     assert d["command"] == " ".join(f"{a:.6g}" for a in u0)
     assert_all_published_finite(lis)
     rc, log = stop_node(node["proc"])
