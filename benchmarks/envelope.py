@@ -18,7 +18,9 @@ odometry conversions and the law, the same for both) is reported apart. ``plant_
 manoeuvre's share of the batched plant run (each step's wall time divided among the rows still
 flying: the cheapest way this machine flies the plant); ``rom_s`` the manoeuvre flown alone, as
 a user flies it (open loop: simulate_rk4, one compiled call; closed loop: fly_closed_loop's loop,
-its fixed steps timed; ``rom_total_s`` with the autopilot), after a warm-up. ``suite_speedup`` =
+its fixed steps timed; ``rom_total_s`` with the autopilot), after a warm-up, the median of
+``--rom-rounds`` rounds over the suite (3; every round's trajectories bit-identical, the host's
+slow spells of a few seconds land in one round, the plant's one long batch averages over them). ``suite_speedup`` =
 sum plant_s / sum rom_s. ``plant_step_single_ms`` (one RK4 step of the plant at one point, mean
 of 100) is measured too, for scale.
 
@@ -218,11 +220,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--save-traj", help="write this ROM's trajectories (npz)")
     ap.add_argument("--rom-batch", action="store_true", help="also fly the ROM rows as one batch (numpy "
                     "path) and record how far it is from the single runs (on with --quick)")
+    ap.add_argument("--rom-rounds", type=int, default=3, help="rounds of the ROM's single runs over the "
+                    "suite; rom_s is each manoeuvre's median (default 3; the plant is flown once, batched)")
     ap.add_argument("--figures", help="folder for one png per manoeuvre")
     ap.add_argument("--figure-prefix", default="", help="file-name prefix of the pngs")
     ap.add_argument("--beside", help="another ROM's --save-traj file, drawn in the figures")
     ap.add_argument("--beside-label", default="other ROM")
     a = ap.parse_args(argv)
+    if not 1 <= a.rom_rounds <= 100:
+        ap.error(f"--rom-rounds: must be an integer in [1, 100], got {a.rom_rounds}")
     path = Path(a.model) if a.model else ENVELOPE_MODEL
     if not path.exists():
         print(f"envelope: the model {path} does not exist (the envelope model is "
@@ -240,14 +246,26 @@ def main(argv: list[str] | None = None) -> int:
     _log(f"envelope: model {path}, {len(mans)} manoeuvres")
     for m in mans:                                # warm-up: compile and cache every path once
         single_run_wall_s(rom, Manoeuvre("warm", 0.01, "", parts=m.parts, steps=m.steps), gains)
-    rom_s, rom_total, rom_x = [], [], []
-    for m in mans:                                # the ROM as a user flies it: one run each
-        w, xs, wt = single_run_wall_s(rom, m, gains)
-        full = np.full((m.n_steps(DT_S) + 1, xs.shape[1]), np.nan)
-        full[: xs.shape[0]] = xs                  # a run that diverged ends early: NaN after
-        rom_s.append(w)
-        rom_total.append(wt)
-        rom_x.append(full)
+    walls: list[list[float]] = [[] for _ in mans]
+    totals: list[list[float]] = [[] for _ in mans]
+    rom_x: list[np.ndarray] = []
+    same = True
+    for rnd in range(a.rom_rounds):               # the ROM as a user flies it: one run each, in
+        for i, m in enumerate(mans):              # rounds over the suite (median per manoeuvre)
+            w, xs, wt = single_run_wall_s(rom, m, gains)
+            full = np.full((m.n_steps(DT_S) + 1, xs.shape[1]), np.nan)
+            full[: xs.shape[0]] = xs              # a run that diverged ends early: NaN after
+            walls[i].append(w)
+            totals[i].append(wt)
+            if rnd == 0:
+                rom_x.append(full)
+            else:                                 # every round the same bits (one process)
+                same = same and bool(np.array_equal(full, rom_x[i], equal_nan=True))
+    rom_s = [float(np.median(v)) for v in walls]
+    rom_total = [float(np.median(v)) for v in totals]
+    if not same:
+        print("envelope: the ROM's rounds differ (they must be bit-identical)", file=sys.stderr)
+        return 1
     dev_batch: list[float | None] = [None] * len(mans)
     rom_batch_s = None
     if a.rom_batch:                               # cross-check: the same rows as one batch
@@ -258,11 +276,12 @@ def main(argv: list[str] | None = None) -> int:
         rom_batch_s = time.perf_counter() - t0
     refs, ref_source = reference_runs(plant, mans, gains, a.ref_cache)
     records = []
-    for m, xm, ref, w, wt, dv in zip(mans, rom_x, refs, rom_s, rom_total, dev_batch):
+    for m, xm, ref, w, wt, dv, rw in zip(mans, rom_x, refs, rom_s, rom_total, dev_batch, walls):
         s = score(ref["x"], ref["fins"], xm, env, DT_S)
         records.append({"name": m.name, "text": m.text, "t_end_s": m.t_end_s, "closed_loop": m.closed,
                         **s, "rom_s": w, "plant_s": ref["wall_share_s"], "rom_total_s": wt,
-                        "plant_autopilot_s": ref["autopilot_s"], "rom_single_vs_batch_max_abs": dv})
+                        "rom_s_rounds": rw, "plant_autopilot_s": ref["autopilot_s"],
+                        "rom_single_vs_batch_max_abs": dv})
     inside = [r for r in records if r["first_exit_s"] is None]
     ho = held_out(rom, plant, env, n_test, a.seed)
     rep = training_report(path)
@@ -295,8 +314,10 @@ def main(argv: list[str] | None = None) -> int:
         "suite_eq16_mean_worst_strict": worst("eq16_mean_strict", inside),
         "failing_inside": fails, "targets": TARGETS,
         "plant_s_method": "share of the batched plant run (each step's wall time / rows in the step); " + ref_source,
-        "rom_s_method": "each manoeuvre flown alone after a warm-up (simulate_rk4 / fly_closed_loop's loop, "
-                        "its steps timed); these runs are the ROM trajectories scored",
+        "rom_s_method": f"each manoeuvre flown alone after a warm-up (simulate_rk4 / fly_closed_loop's loop, "
+                        f"its steps timed), in {a.rom_rounds} rounds over the suite: the median per manoeuvre "
+                        "(rom_s_rounds: every round; the rounds' trajectories bit-identical, the first "
+                        "scored)", "rom_rounds": a.rom_rounds,
         "rom_batch_s": rom_batch_s, "plant_step_single_ms": step_ms,
         "speedup_open_loop": _ratio(records, False), "speedup_closed_loop": _ratio(records, True),
         "speedup_with_autopilot": sum(r["plant_s"] + r["plant_autopilot_s"] for r in records)

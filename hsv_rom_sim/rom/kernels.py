@@ -16,6 +16,11 @@ the package (the fixed step in ``sim/kernels.py``) calls ``rate_into`` on whatev
 given; numba specialises it per record type, and because the record carries data only, one build
 serves every model of that form and is kept on disk (``util/jit.py``). A ROM exposes its record as
 ``compiled`` (None without numba); :func:`rate_point` evaluates one point from Python.
+**At the boundary** a record crosses from Python into compiled code as a plain tuple
+(:func:`record_args`) and the compiled entry rebuilds it (:func:`as_record`): numba types a plain
+tuple of arrays in C but a namedtuple through Python, on every call (16 arrays: 8.7 against 4.4 us
+a call, 2026-12-24). Each record type is declared with :func:`register_record`; the types are told
+apart by their number of fields (registering a second type of the same count is an error).
 A record whose form takes the air (sim/air.py; the envelope form) has a field ``air`` (9,) its
 ``rate_into`` reads; the fixed step writes it only in a copy of its own (``rec._replace``).
 
@@ -37,13 +42,14 @@ from collections import namedtuple
 from typing import Any, Callable
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 from numba.extending import overload
 
 from ..util.jit import kernel_cache
 
 __all__ = ["poly_rate_point", "poly_rate_bound", "PolyRate", "rate_into", "flow_into", "record_flow_names",
-           "register_flow_names", "rate_point", "monomial_runs", "poly_rate"]
+           "register_flow_names", "register_record", "record_args", "as_record", "rate_point", "monomial_runs",
+           "poly_rate"]
 
 #: The 1-step polynomial: ``idx`` (d,) int64 picks each polynomial input from [x; u]; ``center``,
 #: ``inv_hw`` (d,) map it to [-1, 1]; ``runs`` (R, 4) int64 the feature plan (dst, src, var, len);
@@ -61,7 +67,34 @@ def flow_into(rec: Any, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> None:
     raise TypeError("flow_into is compiled code: call it from numba")
 
 
+def as_record(t: Any) -> Any:
+    """The record of the plain tuple ``t`` (:func:`record_args`) in compiled code (numba only)."""
+    raise TypeError("as_record is compiled code: call it from numba")
+
+
+_RECORDS: dict[int, type] = {}
+
+
+def register_record(record_type: type) -> None:
+    """Declare the rate-record namedtuple type ``record_type``: compiled entries rebuild it from
+    its plain tuple (:func:`as_record`), told apart from the other record types by field count."""
+    n = len(getattr(record_type, "_fields"))
+    other = _RECORDS.get(n)
+    if other is not None and other is not record_type:
+        raise ValueError(f"register_record: {record_type.__name__} has {n} fields, as {other.__name__} "
+                         "already registered: record types are told apart by their field count")
+    _RECORDS[n] = record_type
+
+
+def record_args(rec: Any) -> tuple:
+    """``rec`` as the plain tuple the compiled entries take (a plain tuple is returned as is)."""
+    return rec if type(rec) is tuple else tuple(rec)
+
+
 _FLOW_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+register_record(PolyRate)
 
 
 def register_flow_names(record_type: type, names: tuple[str, ...]) -> None:
@@ -127,6 +160,18 @@ def poly_rate(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndarray,
 
 
 with kernel_cache():
+    @overload(as_record, jit_options={"cache": True})  # type: ignore[typeddict-unknown-key]
+    def _as_record(t):  # pragma: no cover - compile-time dispatch
+        if isinstance(t, types.BaseNamedTuple):        # a record already
+            return lambda t: t
+        cls = _RECORDS.get(len(t)) if isinstance(t, types.BaseTuple) else None
+        if cls is None:
+            return None
+
+        def impl(t):
+            return cls(*t)
+        return impl
+
     @njit(cache=True, fastmath={"reassoc", "contract"})
     def _matvec(C, feat, out):  # pragma: no cover - compiled
         # out = C feat, C (q, E) row-major; eight rows per pass over feat, then single rows
@@ -205,9 +250,9 @@ with kernel_cache():
         return None
 
     @njit(cache=True)
-    def _rate_point(rec, x, u):  # pragma: no cover - compiled
+    def _rate_point(rt, x, u):  # pragma: no cover - compiled
         out = np.empty(x.shape[0])
-        rate_into(rec, x, u, out)
+        rate_into(as_record(rt), x, u, out)
         return out
 
     @njit(cache=True)
@@ -228,7 +273,7 @@ with kernel_cache():
 
 def rate_point(rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """x_dot (n,) at one point from Python: one compiled call (a new array each call)."""
-    return _rate_point(rec, x, u)
+    return _rate_point(record_args(rec), x, u)
 
 
 def poly_rate_point(rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ actuator (tau > 0) the fins are extra ODE states.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -35,6 +36,14 @@ __all__ = ["rk4_step", "rk4_step_batch", "step_batch", "StepStatus", "FixedStepS
            "simulate_rk4", "simulate_rk4_batch", "integrate_rk45", "step_params", "compiled_rate",
            "accepts_air", "check_air", "check_air_spec", "accepts_vehicle", "vehicle_rates"]
 
+@functools.cache
+def _kernels() -> Any:
+    """sim/kernels.py (the compiled step), imported once on first use: it imports numba, which a
+    run without the compiled path never loads; an import statement in each call cost ~3.5 us."""
+    from . import kernels
+    return kernels
+
+
 def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: int, m: int,
                 flow_names: Sequence[str] | None = None) -> Any:
     """The :class:`sim.kernels.StepParams` of an actuator, an envelope (or None) and ``dt``.
@@ -42,7 +51,7 @@ def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: 
     A :class:`FlowEnvelope` is checked by the compiled step when ``flow_names`` (the flow
     variables the rate record's ``flow_into`` computes, rom.kernels.record_flow_names) holds its
     flow variables; else its state and input box only (the caller checks the flow)."""
-    from .kernels import StepParams
+    StepParams = _kernels().StepParams
     L, lag, r = actuator.kernel_params(dt)
     fcol, flo, fhi, nflow = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), 0
     if envelope is None:
@@ -175,6 +184,8 @@ class FixedStepSim:
                 self._rec_air = self._rec.air
             else:
                 self._rec = None                   # the generic step passes air= to the rates
+        # the record as the plain tuple the compiled entries take (rom/kernels.py, record_args)
+        self._rec_t = None if self._rec is None else tuple(self._rec)
         self._act_key: tuple | None = None
         self._flow_compiled = False
         self.dt = float(dt)
@@ -257,16 +268,15 @@ class FixedStepSim:
         X = np.empty((K + 1, n)) if X is None else X
         F = np.empty((K + 1, m)) if F is None else F
         FR = np.empty((K + 1, m)) if FR is None else FR
-        X[0], F[0], FR[0] = self.x, self.fins, self.fin_rate
-        if self._rec is not None and self.envelope is None and self.air is None:
-            from .kernels import run
-            k = run(self._rec, self._params(), self.x, self.fins, cmds, X, F, FR)
+        if self._rec_t is not None and self.envelope is None and self.air is None:
+            k = _kernels().run(self._rec_t, self._params(), self.x, self.fins, self.fin_rate, cmds, X, F, FR)
             if k:
                 self.x, self.fins, self.fin_rate = X[k].copy(), F[k].copy(), FR[k].copy()
                 self.k += k
                 self.t = self.k * self.dt
             self.status = StepStatus.OK if k == K else StepStatus.DIVERGED
             return self.status, k
+        X[0], F[0], FR[0] = self.x, self.fins, self.fin_rate
         status = StepStatus.OK
         for k in range(K):
             st = self.step(cmds[k])
@@ -323,10 +333,9 @@ class FixedStepSim:
     def _step_compiled(self, cmd: np.ndarray) -> StepStatus:
         """:meth:`step` through the compiled step (sim/kernels.py): the same arithmetic,
         envelope status included, in one call."""
-        from .kernels import step
         env = self.envelope
-        x, fins, fin_rate, code, st, nout = step(self._rec, self._params(), self.x, self.fins,
-                                                 np.asarray(cmd, dtype=float))
+        x, fins, fin_rate, code, st, nout = _kernels().step(self._rec_t, self._params(), self.x, self.fins,
+                                                            np.asarray(cmd, dtype=float))
         if code == 2:
             self.status = StepStatus.DIVERGED
             return self.status
@@ -344,8 +353,7 @@ class FixedStepSim:
         if self._rec is None:
             self.rate(self.x, self.fins)
         else:
-            from .kernels import step
-            step(self._rec, self._params(), self.x, self.fins, self.fins)
+            _kernels().step(self._rec_t, self._params(), self.x, self.fins, self.fins)
 
     def _take(self, x: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
               outside: np.ndarray | None, n_outside: int) -> StepStatus:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..rom.kernels import flow_into, rate_into
+from ..rom.kernels import as_record, flow_into, rate_into, record_args
 from ..util.jit import kernel_cache
 
 __all__ = ["StepParams", "step", "run", "rk4_point", "dryden_block"]
@@ -92,10 +92,12 @@ with kernel_cache():
         return xs
 
     @njit(cache=True)
-    def _step(rec, pt, x, fins, cmd, xn, new, fr, st):  # pragma: no cover - compiled
+    def _step(rt, pt, x, fins, cmd, xn, new, fr, st):  # pragma: no cover - compiled
         # one step into xn (n,), new, fr (m,) and the envelope status st (d,) int8; returns
-        # (code, outside count): code 0 inside, 1 outside, 2 x' not finite. pt: the StepParams
-        # as a plain tuple (numba unboxes a plain tuple ~1.7 us faster than a namedtuple)
+        # (code, outside count): code 0 inside, 1 outside, 2 x' not finite. rt, pt: the rate
+        # record and the StepParams as plain tuples (numba types a plain tuple in C, a
+        # namedtuple through Python: rom/kernels.py, record_args)
+        rec = as_record(rt)
         p = StepParams(*pt)
         n = x.shape[0]
         m = fins.shape[0]
@@ -140,13 +142,20 @@ with kernel_cache():
         return code, nout
 
     @njit(cache=True)
-    def _run(rec, pt, x0, fins0, cmds, X, F, FR):  # pragma: no cover - compiled
+    def _run(rt, dt, L, lag, r, x0, fins0, fr0, cmds, X, F, FR):  # pragma: no cover - compiled
         # a whole fixed-step run (no envelope policy): per step the actuator, then RK4 with the
         # fins held; stops before a step whose state is not finite. Returns the steps taken;
-        # X, F, FR rows 1..steps are written. pt: the StepParams as a plain tuple (as _step)
-        p = StepParams(*pt)
+        # X, F, FR row 0 (x0, fins0, fr0) and rows 1..steps are written. rt: as _step; dt and
+        # the actuator's L, lag, r, the StepParams fields a run uses (its arrays are the
+        # envelope's: a run takes none, and numba unboxes each array argument on every call)
+        rec = as_record(rt)
         K, m = cmds.shape
         n = x0.shape[0]
+        for i in range(n):
+            X[0, i] = x0[i]
+        for i in range(m):
+            F[0, i] = fins0[i]
+            FR[0, i] = fr0[i]
         x = x0.copy()
         xn = np.empty(n)
         k1 = np.empty(n)             # work buffers, once per run
@@ -156,8 +165,8 @@ with kernel_cache():
         fins = fins0.copy()
         new = np.empty(m)
         for k in range(K):
-            _actuate(fins, cmds[k], p.L, p.lag, p.r, new)
-            _rk4_work(rec, x, new, p.dt, xn, k1, k2, k3, k4)
+            _actuate(fins, cmds[k], L, lag, r, new)
+            _rk4_work(rec, x, new, dt, xn, k1, k2, k3, k4)
             if not _finite_sum(xn):
                 return k
             for i in range(n):
@@ -165,7 +174,7 @@ with kernel_cache():
                 x[i] = xn[i]
             for i in range(m):
                 F[k + 1, i] = new[i]
-                FR[k + 1, i] = (new[i] - fins[i]) / p.dt
+                FR[k + 1, i] = (new[i] - fins[i]) / dt
                 fins[i] = new[i]
         return K
 
@@ -205,20 +214,23 @@ def step(rec: Any, p: StepParams | tuple, x: np.ndarray, fins: np.ndarray, cmd: 
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, int]:
     """One fixed step: (x', fins', fin_rate, code, envelope status int8 (d,), outside count);
     code 0 inside, 1 outside, 2 x' not finite. ``p``: the StepParams or ``tuple(p)``. The
-    outputs are new arrays, written by the compiled step (numba boxes no arrays on return)."""
+    outputs are new arrays, written by the compiled step (numba boxes no arrays on return).
+    ``rec``: the rate record or its plain tuple (rom/kernels.py, ``record_args``)."""
     pt = p if type(p) is tuple else tuple(p)
     xn, new, fr = np.empty(x.shape[0]), np.empty(fins.shape[0]), np.empty(fins.shape[0])
     st = np.empty(pt[_EIDX].shape[0], dtype=np.int8)
-    code, nout = _step(rec, pt, x, fins, cmd, xn, new, fr, st)
+    code, nout = _step(record_args(rec), pt, x, fins, cmd, xn, new, fr, st)
     return xn, new, fr, code, st, nout
 
 
-def run(rec: Any, p: StepParams | tuple, x0: np.ndarray, fins0: np.ndarray, cmds: np.ndarray,
-        X: np.ndarray, F: np.ndarray, FR: np.ndarray) -> int:
-    """A whole fixed-step run of commands (K, m): rows 1..k of X (K+1, n), F, FR (K+1, m)
-    written; returns k, the steps taken (< K: the next state was not finite). ``p``: the
-    StepParams or ``tuple(p)`` (what the compiled code takes; a caller may keep it)."""
-    return int(_run(rec, p if type(p) is tuple else tuple(p), x0, fins0, cmds, X, F, FR))
+def run(rec: Any, p: StepParams | tuple, x0: np.ndarray, fins0: np.ndarray, fr0: np.ndarray,
+        cmds: np.ndarray, X: np.ndarray, F: np.ndarray, FR: np.ndarray) -> int:
+    """A whole fixed-step run of commands (K, m) from (x0 (n,), fins0, fin rates fr0 (m,)): row 0
+    and rows 1..k of X (K+1, n), F, FR (K+1, m) written; returns k, the steps taken (< K: the
+    next state was not finite). ``rec``, ``p``: the record and the StepParams or their plain
+    tuples (what the compiled code takes; a caller may keep them)."""
+    dt, L, lag, r = p[:4]
+    return int(_run(record_args(rec), dt, L, lag, r, x0, fins0, fr0, cmds, X, F, FR))
 
 
 def rk4_point(rec: Any, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:

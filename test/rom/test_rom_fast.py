@@ -190,3 +190,28 @@ def test_a_new_process_loads_every_kernel_from_the_disk_cache():
         assert o.returncode == 0, o.stderr
     misses, hits = map(int, outs[1].stdout.split())
     assert misses == 0 and hits == 3, outs[1].stdout
+
+
+@needs_jit
+def test_records_cross_as_plain_tuples_and_their_types_are_told_apart_by_field_count():
+    """A rate record enters the compiled step as its plain tuple (rom/kernels.record_args) and is
+    rebuilt there (as_record): the step equals the record's own rate; a second record type with
+    the field count of a registered one is refused, naming both."""
+    from collections import namedtuple
+
+    from hsv_rom_sim.rom.kernels import PolyRate, record_args, register_record
+    from hsv_rom_sim.sim import kernels as K
+    from hsv_rom_sim.sim.integrators import rk4_step, step_params
+    m = load_model(paper_model_path())
+    n = m.n_states
+    rt = record_args(m.compiled)
+    assert type(rt) is tuple and len(rt) == len(PolyRate._fields) and record_args(rt) is rt
+    w = m.box.from_unit01(np.full((1, m.box.dim), 0.3))[0]
+    prm = step_params(FinActuator(), None, 1e-3, n, m.n_inputs)
+    x1 = K.step(rt, prm, w[:n], w[n:], w[n:])[0]
+    assert np.array_equal(x1, rk4_step(m.rate, w[:n], w[n:], 1e-3))
+    assert np.array_equal(rate_point(rt, w[:n], w[n:]), rate_point(m.compiled, w[:n], w[n:]))
+    register_record(PolyRate)                                   # the same type again: fine
+    Other = namedtuple("Other", PolyRate._fields)
+    with pytest.raises(ValueError, match="Other has 7 fields, as PolyRate"):
+        register_record(Other)

@@ -234,6 +234,8 @@ def test_benchmark_quick_writes_every_figure(tmp_path, capsys):
             assert r[k] is not None, (r["name"], k)
         assert 0 <= r["eq16_mean"] <= r["eq16_max"] and r["rom_s"] > 0 and r["plant_s"] > 0
         assert r["rom_single_vs_batch_max_abs"] < 1e-6
+        assert len(r["rom_s_rounds"]) == d["info"]["rom_rounds"] == 3      # the default rounds
+        assert r["rom_s"] == pytest.approx(float(np.median(r["rom_s_rounds"])))
     assert d["suite_eq16_max_worst"] == max(r["eq16_max"] for r in d["suite"])
     assert d["model_bytes"] == model.stat().st_size and d["train_samples"] == 4000
     assert d["suite_speedup"] == pytest.approx(sum(r["plant_s"] for r in d["suite"]) /
@@ -242,6 +244,14 @@ def test_benchmark_quick_writes_every_figure(tmp_path, capsys):
     assert d["test_nrmse_max"] > 1e-2 and d["trim_rate_max_rel"] > 1e-9
     text = capsys.readouterr().out
     assert "q_yaw_doublet_1deg" in text and "NOT MET" in text
+
+
+def test_benchmark_refuses_a_bad_number_of_rom_rounds(capsys):
+    bench = _bench()
+    for bad in ("0", "101"):
+        with pytest.raises(SystemExit):
+            bench.main(["--quick", "--rom-rounds", bad])
+        assert "--rom-rounds: must be an integer in [1, 100]" in capsys.readouterr().err
 
 
 def test_benchmark_without_a_model_names_the_missing_file(tmp_path, capsys, monkeypatch):

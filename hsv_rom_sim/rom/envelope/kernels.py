@@ -45,7 +45,7 @@ from numba.extending import overload
 
 from ...plants.ic3x.rigid import FLOW_NAMES
 from ...util.jit import kernel_cache
-from ..kernels import flow_into, monomial_runs, rate_into, register_flow_names
+from ..kernels import flow_into, monomial_runs, rate_into, register_flow_names, register_record
 
 __all__ = ["EnvRate", "env_rate", "rate_point", "rates_batch", "with_air", "vehicle_rows", "VEHICLE_WIDTH"]
 
@@ -334,6 +334,7 @@ with kernel_cache():
         return out
 
 
+register_record(EnvRate)
 register_flow_names(EnvRate, FLOW_NAMES)
 
 
