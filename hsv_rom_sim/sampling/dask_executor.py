@@ -37,8 +37,11 @@ class DaskExecutor:
             return self.client, None
         if self.address:
             return Client(self.address), None
+        # no dashboard; the scheduler's HTTP server (health, metrics) on a free port of localhost,
+        # not on 8787, which another cluster or a user's dashboard may hold
         cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+                               dashboard_address=None, silence_logs=40,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         return Client(cluster), cluster
 
     def run(self, fn: Callable[..., Any], context: Any,

@@ -53,7 +53,8 @@ def _assert_same(a, b):
 @pytest.fixture(scope="module")
 def client():
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40)
+                                       dashboard_address=None, silence_logs=40,
+                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
     c = distributed.Client(cluster)
     c.run(lambda: sys.path.insert(0, str(HERE)))
     yield c
