@@ -19,8 +19,9 @@ manoeuvre's share of the batched plant run (each step's wall time divided among 
 flying: the cheapest way this machine flies the plant); ``rom_s`` the manoeuvre flown alone, as
 a user flies it (open loop: simulate_rk4, one compiled call; closed loop: fly_closed_loop's loop,
 its fixed steps timed; ``rom_total_s`` with the autopilot), after a warm-up, the median of
-``--rom-rounds`` rounds over the suite (3; every round's trajectories bit-identical, the host's
-slow spells of a few seconds land in one round, the plant's one long batch averages over them). ``suite_speedup`` =
+``--rom-rounds`` rounds over the suite (3: the first before the plant's batch, the others after it;
+every round's trajectories bit-identical; a slow spell of the shared host lands in one round, the
+plant's one long batch averages over them). ``suite_speedup`` =
 sum plant_s / sum rom_s. ``plant_step_single_ms`` (one RK4 step of the plant at one point, mean
 of 100) is measured too, for scale.
 
@@ -249,23 +250,23 @@ def main(argv: list[str] | None = None) -> int:
     walls: list[list[float]] = [[] for _ in mans]
     totals: list[list[float]] = [[] for _ in mans]
     rom_x: list[np.ndarray] = []
-    same = True
-    for rnd in range(a.rom_rounds):               # the ROM as a user flies it: one run each, in
-        for i, m in enumerate(mans):              # rounds over the suite (median per manoeuvre)
+
+    def rom_round() -> bool:                      # the ROM as a user flies it: one run each
+        same = True
+        for i, m in enumerate(mans):
             w, xs, wt = single_run_wall_s(rom, m, gains)
             full = np.full((m.n_steps(DT_S) + 1, xs.shape[1]), np.nan)
             full[: xs.shape[0]] = xs              # a run that diverged ends early: NaN after
             walls[i].append(w)
             totals[i].append(wt)
-            if rnd == 0:
+            if len(rom_x) <= i:
                 rom_x.append(full)
             else:                                 # every round the same bits (one process)
                 same = same and bool(np.array_equal(full, rom_x[i], equal_nan=True))
-    rom_s = [float(np.median(v)) for v in walls]
-    rom_total = [float(np.median(v)) for v in totals]
-    if not same:
-        print("envelope: the ROM's rounds differ (they must be bit-identical)", file=sys.stderr)
-        return 1
+        return same
+    # the first round before the plant's batch, the others after it: a slow spell of the shared
+    # host in either phase moves one round, not the median
+    same = rom_round()
     dev_batch: list[float | None] = [None] * len(mans)
     rom_batch_s = None
     if a.rom_batch:                               # cross-check: the same rows as one batch
@@ -275,6 +276,13 @@ def main(argv: list[str] | None = None) -> int:
                 dev_batch[i] = float(np.nanmax(np.abs(rom_x[i] - r.x)))
         rom_batch_s = time.perf_counter() - t0
     refs, ref_source = reference_runs(plant, mans, gains, a.ref_cache)
+    for _ in range(a.rom_rounds - 1):
+        same = rom_round() and same
+    rom_s = [float(np.median(v)) for v in walls]
+    rom_total = [float(np.median(v)) for v in totals]
+    if not same:
+        print("envelope: the ROM's rounds differ (they must be bit-identical)", file=sys.stderr)
+        return 1
     records = []
     for m, xm, ref, w, wt, dv, rw in zip(mans, rom_x, refs, rom_s, rom_total, dev_batch, walls):
         s = score(ref["x"], ref["fins"], xm, env, DT_S)
@@ -315,9 +323,10 @@ def main(argv: list[str] | None = None) -> int:
         "failing_inside": fails, "targets": TARGETS,
         "plant_s_method": "share of the batched plant run (each step's wall time / rows in the step); " + ref_source,
         "rom_s_method": f"each manoeuvre flown alone after a warm-up (simulate_rk4 / fly_closed_loop's loop, "
-                        f"its steps timed), in {a.rom_rounds} rounds over the suite: the median per manoeuvre "
-                        "(rom_s_rounds: every round; the rounds' trajectories bit-identical, the first "
-                        "scored)", "rom_rounds": a.rom_rounds,
+                        f"its steps timed), in {a.rom_rounds} rounds over the suite (the first before the "
+                        "plant's batch, the others after it): the median per manoeuvre (rom_s_rounds: every "
+                        "round; the rounds' trajectories bit-identical, the first scored)",
+                        "rom_rounds": a.rom_rounds,
         "rom_batch_s": rom_batch_s, "plant_step_single_ms": step_ms,
         "speedup_open_loop": _ratio(records, False), "speedup_closed_loop": _ratio(records, True),
         "speedup_with_autopilot": sum(r["plant_s"] + r["plant_autopilot_s"] for r in records)
