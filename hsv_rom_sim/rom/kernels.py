@@ -162,8 +162,6 @@ def poly_rate(poly_index: np.ndarray, center: np.ndarray, inv_hw: np.ndarray,
 with kernel_cache():
     @overload(as_record, jit_options={"cache": True})  # type: ignore[typeddict-unknown-key]
     def _as_record(t):  # pragma: no cover - compile-time dispatch
-        if isinstance(t, types.BaseNamedTuple):        # a record already
-            return lambda t: t
         cls = _RECORDS.get(len(t)) if isinstance(t, types.BaseTuple) else None
         if cls is None:
             return None

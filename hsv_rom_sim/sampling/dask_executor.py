@@ -12,7 +12,16 @@ from __future__ import annotations
 import os
 from typing import Any, Callable, Iterable, Iterator
 
-__all__ = ["DaskExecutor"]
+__all__ = ["DaskExecutor", "local_cluster"]
+
+
+def local_cluster(workers: int) -> Any:
+    """A ``distributed.LocalCluster`` of ``workers`` single-threaded worker processes, quiet and
+    without a dashboard; the scheduler's HTTP server (health, metrics) on a free port of
+    localhost, not on 8787, which another cluster or a user's own dashboard may hold."""
+    from distributed import LocalCluster
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                        silence_logs=40, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
 
 
 class DaskExecutor:
@@ -32,16 +41,12 @@ class DaskExecutor:
         self.retries = int(retries)
 
     def _client(self):
-        from distributed import Client, LocalCluster
+        from distributed import Client
         if self.client is not None:
             return self.client, None
         if self.address:
             return Client(self.address), None
-        # no dashboard; the scheduler's HTTP server (health, metrics) on a free port of localhost,
-        # not on 8787, which another cluster or a user's dashboard may hold
-        cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40,
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+        cluster = local_cluster(self.workers)
         return Client(cluster), cluster
 
     def run(self, fn: Callable[..., Any], context: Any,

@@ -294,7 +294,7 @@ class FixedStepSim:
         (with the air and vehicle it holds) or its rates, in the air of the last step taken."""
         if self._rec is not None:
             from ..rom.kernels import rate_point
-            return rate_point(self._rec, self.x, self.fins)
+            return rate_point(self._rec_t, self.x, self.fins)
         if self.air is not None and self._air_last is not None:
             return self._rates_air(self.x[None, :], self.fins[None, :], air=self._air_last[None, :])[0]
         return np.asarray(self.rate(self.x, self.fins), dtype=float)

@@ -14,7 +14,7 @@ distributed = pytest.importorskip("distributed")
 
 from hsv_rom_sim.campaign import load_campaign, load_campaign_config, run_campaign  # noqa: E402
 from hsv_rom_sim.plants import SpringMassChain  # noqa: E402
-from hsv_rom_sim.sampling.dask_executor import DaskExecutor  # noqa: E402
+from hsv_rom_sim.sampling.dask_executor import DaskExecutor, local_cluster  # noqa: E402
 from hsv_rom_sim.sim.dynamics import load_dynamics  # noqa: E402
 
 HERE = Path(__file__).resolve().parents[1] / "support"      # plants_for_tests, for the workers
@@ -52,9 +52,7 @@ def _assert_same(a, b):
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40,
-                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+    cluster = local_cluster(2)
     c = distributed.Client(cluster)
     c.run(lambda: sys.path.insert(0, str(HERE)))
     yield c

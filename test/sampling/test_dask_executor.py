@@ -13,16 +13,14 @@ distributed = pytest.importorskip("distributed")
 
 from hsv_rom_sim.plants import SpringMassChain  # noqa: E402
 from hsv_rom_sim.sampling import sample  # noqa: E402
-from hsv_rom_sim.sampling.dask_executor import DaskExecutor  # noqa: E402
+from hsv_rom_sim.sampling.dask_executor import DaskExecutor, local_cluster  # noqa: E402
 
 from plants_for_tests import SlowChain  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40,
-                                       scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+    cluster = local_cluster(2)
     c = distributed.Client(cluster)
     c.run(lambda: sys.path.insert(0, str(Path(__file__).parents[1] / "support")))
     yield c
