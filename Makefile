@@ -6,7 +6,11 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: setup test test-all demo bench lint clean
 
+# the package's bytecode, as a regular (non-editable) install writes it: an environment with
+# PYTHONDONTWRITEBYTECODE set would otherwise compile every module from source in every process
+# (sim_node's start-up: ~0.25 s on a 2-core host); stale files are told by the sources' times
 setup: $(STAMP)
+	$(PY) -m compileall -q hsv_rom_sim
 
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)

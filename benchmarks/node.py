@@ -24,6 +24,17 @@ Start-up and lockstep (issue #15):
 - startup_s: launch of ``sim_node`` (the console script, as ``ros2 run`` runs it) to the first
   odometry received here, median of 5 cold-process starts with the kernel cache warm;
   startup_first_s: the same with an empty cache (the first start after installation compiles);
+  startup_ready_s: launch to sim_node's own "| running" line (its first state published; from the
+  stamp rcutils writes on that line), median of the same 5 starts: the node's part of startup_s;
+  startup_floor_s: launch to the first odometry received from benchmarks/_rclpy_echo.py, a
+  Python rclpy node streaming odometry at 100 Hz from its start, median of 5: the floor of
+  launching any Python rclpy publisher here. The subscriber's participant exists before each
+  launch, as an engineer's ``ros2 topic echo`` would; with Fast DDS a fraction of the starts
+  then match only at that participant's next periodic discovery resend (~3.6 s after it was
+  made, ~3.3 s after the launch here; the floor node too), so startup_s is bimodal: startup_runs_s and
+  startup_floor_runs_s keep every start; startup_quick_discovery_s: the 5 starts again from a new
+  process whose participant announces every 0.5 s (config/fastdds_quick_discovery.xml, given to
+  the waiting subscriber only: the node runs as shipped);
 - lockstep_step_ms_p50: one ``~/step`` round trip (request, step, state published, response, and
   the new odometry received here), median of 500, shipped model, paused node;
 - lockstep_rtf_1khz: a controller in the loop at 1 kHz: every step this process publishes a fin
@@ -46,12 +57,14 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -167,18 +180,21 @@ class Client:
         self.rclpy.shutdown(context=self.ctx)
 
 
-def _launch(ns: str, params: list[str], env: dict | None = None, floor: bool = False) -> subprocess.Popen:
-    """sim_node in namespace ``ns`` (or, with ``floor``, benchmarks/_rclpy_echo.py in its place)."""
+def _launch(ns: str, params: list[str], env: dict | None = None, floor: bool = False,
+            log: Any = None, stream_hz: float = 0.0) -> subprocess.Popen:
+    """sim_node in namespace ``ns`` (or, with ``floor``, benchmarks/_rclpy_echo.py in its place,
+    publishing odometry at ``stream_hz`` if > 0); its output to ``log`` (an open file) or nowhere."""
     exe = Path(sys.executable).parent / "sim_node"                 # the console script (ros2 run)
     if floor:
         cmd = [sys.executable, str(Path(__file__).with_name("_rclpy_echo.py"))]
+        cmd += [f"--stream-hz={stream_hz:g}"] if stream_hz > 0 else []
     else:
         cmd = ([str(exe)] if exe.exists() else [sys.executable, "-m", "hsv_rom_sim.ros.sim_node"])
     cmd += ["--ros-args", "-r", f"__ns:={ns}", "-r", "/clock:=clock"]
     for p in params:
         cmd += ["-p", p]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env or os.environ.copy(),
-                            start_new_session=True)
+    return subprocess.Popen(cmd, stdout=log if log is not None else subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                            env=env or os.environ.copy(), start_new_session=True)
 
 
 def stop_process(p: subprocess.Popen) -> None:
@@ -192,28 +208,59 @@ def stop_process(p: subprocess.Popen) -> None:
         p.kill()
 
 
-def measure_startup(repeats: int, cold: bool) -> list[float]:
-    """Seconds from launch to the first odometry received, per start (see the module docstring)."""
-    out = []
+#: the words of sim_node's start-up line once its first state is published (``... | running``)
+_READY = re.compile(r"\[INFO\] \[(\d+\.\d+)\] \[[^\]]*sim_node\]: .*\| running")
+
+
+def ready_time(log_text: str) -> float | None:
+    """The wall-clock time (s since the epoch, rcutils' stamp) of sim_node's "| running" line."""
+    m = _READY.search(log_text)
+    return float(m.group(1)) if m else None
+
+
+def measure_startup(repeats: int, cold: bool, floor: bool = False) -> dict[str, list[float]]:
+    """Per start: ``received`` (s from launch to the first odometry received here) and, for
+    sim_node, ``ready`` (s from launch to its "| running" line: its first state published, if a
+    subscriber is matched by then). ``floor``: benchmarks/_rclpy_echo.py streaming odometry at
+    100 Hz in its place (no ``ready``): what launching a Python rclpy publisher and the
+    middleware's discovery cost on this host (see the module docstring)."""
+    out: dict[str, list[float]] = {"received": [], "ready": []}
     for k in range(repeats):
-        ns = f"/bench_start_{os.getpid()}_{int(cold)}_{k}"
+        ns = f"/bench_start_{os.getpid()}_{int(cold)}{'f' if floor else ''}_{k}"
         cli = Client(ns)
         env = os.environ.copy()
         td = tempfile.TemporaryDirectory() if cold else None
         if td is not None:
             env["NUMBA_CACHE_DIR"] = td.name                      # an empty kernel cache
         try:
-            cli.spin_until(lambda: False, 0.3)                    # this node is known before the launch
-            t0 = time.perf_counter()
-            p = _launch(ns, [], env)
-            ok = cli.spin_until(lambda: cli.odom_n > 0, 120)
-            out.append(cli.odom_t[0] - t0 if ok else float("nan"))
-            stop_process(p)
+            with tempfile.TemporaryFile("w+") as log:
+                cli.spin_until(lambda: False, 0.3)                # this node is known before the launch
+                t0, w0 = time.perf_counter(), time.time()
+                p = _launch(ns, [], env, floor=floor, log=log, stream_hz=100.0)
+                ok = cli.spin_until(lambda: cli.odom_n > 0, 120)
+                out["received"].append(cli.odom_t[0] - t0 if ok else float("nan"))
+                stop_process(p)
+                log.seek(0)
+                w_ready = ready_time(log.read())
+            if not floor:
+                out["ready"].append(w_ready - w0 if w_ready is not None else float("nan"))
         finally:
             cli.close()
             if td is not None:
                 td.cleanup()
     return out
+
+
+def startup_with_quick_discovery() -> dict:
+    """The 5 warm starts again from a new process whose participant (the waiting subscriber)
+    announces every 0.5 s (config/fastdds_quick_discovery.xml; the node's own settings do not
+    change): its ``startup_s`` and ``startup_runs_s``."""
+    with tempfile.TemporaryDirectory() as td:
+        out = Path(td) / "quick.json"
+        env = {**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(REPO / "config" / "fastdds_quick_discovery.xml")}
+        subprocess.run([sys.executable, __file__, "--only", "startup", "--startup-warm-only", "--json", str(out)],
+                       env=env, check=True, stdout=subprocess.DEVNULL, timeout=900)
+        return json.loads(out.read_text())
 
 
 def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False) -> dict:
@@ -280,6 +327,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="SCHED_FIFO priority for the stepper and the floor loop (0 = normal scheduling)")
     ap.add_argument("--only", choices=["startup", "lockstep", "timing"], nargs="+",
                     help="run only these parts (default: all)")
+    ap.add_argument("--startup-warm-only", action="store_true",
+                    help="start-up: only the 5 starts with a warm cache (no empty-cache start, no floor)")
     a = ap.parse_args(argv)
     parts = set(a.only or ["startup", "lockstep", "timing"])
     # a domain of its own, above the 1-200 the test suite draws from, so no other run's /odom counts
@@ -292,9 +341,20 @@ def main(argv: list[str] | None = None) -> int:
                  "rates": {}}
     if "startup" in parts:
         print("start-up: 1 start with an empty kernel cache, then 5 with the cache warm ...", flush=True)
-        first = measure_startup(1, cold=True)
+        first = {"received": [float("nan")]} if a.startup_warm_only else measure_startup(1, cold=True)
         warm = measure_startup(5, cold=False)
-        res.update({"startup_first_s": first[0], "startup_s": float(np.median(warm)), "startup_runs_s": warm})
+        res.update({"startup_first_s": first["received"][0], "startup_s": float(np.median(warm["received"])),
+                    "startup_runs_s": warm["received"], "startup_ready_s": float(np.median(warm["ready"])),
+                    "startup_ready_runs_s": warm["ready"],
+                    "subscriber_profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")})
+        if not a.startup_warm_only:
+            print("start-up floor: 5 starts of benchmarks/_rclpy_echo.py streaming odometry ...", flush=True)
+            fl = measure_startup(5, cold=False, floor=True)
+            res.update({"startup_floor_s": float(np.median(fl["received"])), "startup_floor_runs_s": fl["received"]})
+            print("start-up, this process's participant with config/fastdds_quick_discovery.xml ...", flush=True)
+            q = startup_with_quick_discovery()
+            res.update({"startup_quick_discovery_s": q["startup_s"],
+                        "startup_quick_discovery_runs_s": q["startup_runs_s"]})
     if "lockstep" in parts:
         print("lockstep: ~/step round trips, then a 1-kHz controller loop ...", flush=True)
         res.update(measure_lockstep())
@@ -359,7 +419,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{c:24s}{row}")
     if "rtf_max" in res:
         print(f"{'rtf_max (500 Hz, AFAP)':24s}{res['rtf_max']:14.1f}")
-    for k in ("startup_s", "startup_first_s", "lockstep_step_ms_p50", "lockstep_step_ms_p99",
+    for k in ("startup_s", "startup_first_s", "startup_ready_s", "startup_floor_s", "startup_quick_discovery_s",
+              "lockstep_step_ms_p50", "lockstep_step_ms_p99",
               "lockstep_rtf_1khz", "lockstep_loop_ms_p50", "lockstep_loop_ms_p99",
               "lockstep_floor_step_ms_p50", "lockstep_floor_step_ms_p99", "lockstep_floor_rtf_1khz",
               "lockstep_floor_loop_ms_p50", "lockstep_step_over_floor", "lockstep_rtf_1khz_over_floor"):

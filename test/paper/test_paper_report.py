@@ -121,6 +121,7 @@ def test_python_m_benchmarks_paper_is_the_same_command():
     assert "--from-json" in p.stdout
 
 
+@pytest.mark.slow     # a long study (110-145 s on a 2-core host): make test-all; the smoke report covers the machinery
 @pytest.mark.skipif(not paper_model_path().exists(), reason="the shipped IC3X model is not built")
 def test_quick_run_of_benchmarks_paper(tmp_path):
     t = time.perf_counter()

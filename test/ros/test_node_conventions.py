@@ -286,3 +286,21 @@ def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s,
         assert "Traceback" not in out, (exe, out[-3000:])
         limit_s = 3.0 if after_s >= 4.0 else 5.0
         assert took_s < limit_s, (exe, f"exited {took_s:.2f} s after the signal", out[-3000:])
+
+
+def test_the_startup_benchmark_times_the_node_and_its_rclpy_floor():
+    """benchmarks/node.py's start-up figures (issue #15): launch to the first odometry received,
+    to the node's own "| running" line, and the same launch of a bare rclpy publisher."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("bench_node", REPO / "benchmarks" / "node.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.ready_time("[INFO] [1798135171.636485235] [ns.sim_node]: rom m | step 500 Hz | running") \
+        == pytest.approx(1798135171.636485235)
+    assert bench.ready_time("[INFO] [1798135171.6] [ns.sim_node]: rom m | step 500 Hz | paused") is None
+    node = bench.measure_startup(1, cold=False)
+    (received,), (ready,) = node["received"], node["ready"]
+    assert 0.0 < ready < 60.0 and 0.0 < received < 60.0
+    assert received > ready - 2.0          # the line follows the first published state
+    floor = bench.measure_startup(1, cold=False, floor=True)
+    assert floor["ready"] == [] and 0.0 < floor["received"][0] < 60.0
