@@ -57,6 +57,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult  # noqa: E402
 from rclpy.clock import Clock as RosClock, ClockType  # noqa: E402
+from rclpy.event_handler import PublisherEventCallbacks  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -177,23 +178,32 @@ class SimNode(SimServices, Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self.qos = qos
-        self.pub_odom = self.create_publisher(Odometry, "odom", qos)
-        self.pub_modal = self.create_publisher(JointState, "modal_states", qos)
-        self.pub_fins = self.create_publisher(JointState, "fin_state", qos)
-        self.pub_imu = self.create_publisher(Imu, "imu", qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
-        self.pub_clock = self.create_publisher(Clock, "/clock", qos) if cfg.publish_clock else None
+        pub = self._state_publisher
+        self.pub_odom = pub(Odometry, "odom")
+        self.pub_modal = pub(JointState, "modal_states")
+        self.pub_fins = pub(JointState, "fin_state")
+        self.pub_imu = pub(Imu, "imu")
+        self.pub_diag = pub(DiagnosticArray, "/diagnostics")
+        self.pub_clock = pub(Clock, "/clock") if cfg.publish_clock else None
         self.msgs = StateMessages.create(cfg.odom_frame_id, cfg.base_frame_id, self.state_names,
                                          self.dyn.modal_state_names, self.input_names)
         self.pub_imu_truth = None
         spec = ImuErrorSpec.from_mapping(cfg.imu_errors(), label="parameter imu_")
         if not spec.is_perfect:               # IMU errors: imu measured, imu_truth without them
             self.msgs.add_imu_errors(ImuModel(spec, 1.0 / cfg.publish_rate_hz, [cfg.sensor_seed]))
-            self.pub_imu_truth = self.create_publisher(Imu, "imu_truth", qos)
+            self.pub_imu_truth = pub(Imu, "imu_truth")
         self.m_diag = DiagnosticArray()
         self._outputs = [(p, k) for p, k in ((self.pub_odom, "odom"), (self.pub_modal, "modal"),
                          (self.pub_fins, "fins"), (self.pub_imu, "imu"), (self.pub_imu_truth, "imu_truth"),
                          (self.pub_clock, "clock")) if p is not None]
+
+    def _state_publisher(self, msg_type: Any, topic: str) -> Any:
+        """A publisher of the node's outputs (QoS :attr:`qos`) without rclpy's default event
+        handlers (incompatible QoS or type: two per publisher, each a waitable that every executor
+        wake-up adds to its wait set); a subscriber's own default handlers still warn of such a
+        mismatch. The command subscriptions keep theirs: there the warning is this node's to give."""
+        return self.create_publisher(msg_type, topic, self.qos,
+                                     event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
     def _start_stepper(self) -> None:
         cfg = self.cfg
