@@ -304,3 +304,27 @@ def test_the_startup_benchmark_times_the_node_and_its_rclpy_floor():
     assert received > ready - 2.0          # the line follows the first published state
     floor = bench.measure_startup(1, cold=False, floor=True)
     assert floor["ready"] == [] and 0.0 < floor["received"][0] < 60.0
+
+
+
+
+def test_the_state_publishers_carry_no_event_handlers_and_the_command_inputs_keep_theirs():
+    """rclpy's default event handlers are two waitables per publisher that every executor
+    wake-up walks (lockstep latency): the node's outputs have none, its command subscriptions
+    keep the incompatible-QoS/type warnings (a user's mismatched command publisher is told)."""
+    from hsv_rom_sim.ros.sim_node import SimNode
+    from node_harness import ros_args
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, args=["--ros-args", *ros_args(unique_ns("events")), "-p", "start_paused:=true",
+                                  "-p", "publish_clock:=true", "-p", "imu_gyro_noise_density:=1e-4"])
+    node = SimNode(context=ctx)
+    try:
+        outputs = [p for p, _ in node._outputs] + [node.pub_diag]
+        assert {p.topic_name.rsplit("/", 1)[-1] for p in outputs} == {
+            "odom", "modal_states", "fin_state", "imu", "imu_truth", "clock", "diagnostics"}
+        assert all(p.event_handlers == [] for p in outputs)
+        assert all(len(s.event_handlers) == 2 for s in (node.sub_cmd, node.sub_joint, node.sub_step_n))
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
