@@ -6,8 +6,8 @@
   Why: a subscriber that already runs when sim_node starts (a `ros2 topic echo`, a controller, a
   test) often completes the discovery of the new node only at its own next periodic announcement,
   so the node's first odometry reaches it up to 3 s after it was published. Only the participant
-  that exists first matters: give this profile to the processes that wait for sim_node (the test
-  suite does, test/conftest.py), e.g.
+  that exists first matters: give this profile to the processes that start first (the tools
+  that wait for sim_node, or sim_node when a controller joins later), e.g.
 
       export FASTRTPS_DEFAULT_PROFILES_FILE=<share>/hsv_rom_sim/config/fastdds_quick_discovery.xml
 

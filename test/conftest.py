@@ -3,10 +3,6 @@
 - ROS_DOMAIN_ID: the user's when set (the suite runs beside the user's live ROS graph and must
   pass there); otherwise one from the pid, so that two parallel runs of the suite do not meet.
 - ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST unless the user set it.
-- FASTRTPS_DEFAULT_PROFILES_FILE: config/fastdds_quick_discovery.xml unless the user gave Fast DDS
-  a profile (either variable name): the suite's participants announce every 0.5 s instead of 3 s,
-  so a node a test starts is discovered by the test's waiting participant within ~0.5 s, not up
-  to 3 s later (docs/architecture.md, "Start-up"). Other middlewares ignore it.
 - A *foreign* sim_node, with the default name /sim_node in the root namespace and its /clock,
   runs for the whole session whenever a ROS test is collected (HSV_TEST_FOREIGN_NODE=0 turns it
   off): the node tests address only the nodes they start (test_node_harness.py), and at the end
@@ -24,9 +20,6 @@ import pytest
 
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 200))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-if not (os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE")):
-    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.join(
-        os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "config", "fastdds_quick_discovery.xml")
 
 FOREIGN_PARAMS = ["step_rate_hz:=100.0", "publish_rate_hz:=10.0", "diagnostics_rate_hz:=2.0",
                   "publish_clock:=true"]
