@@ -6,18 +6,20 @@
   or Inf ever leaves the node).
 - :func:`diagnostic_statuses`: the /diagnostics statuses (timing, envelope, commands, recording)
   from a :class:`DiagnosticsInput`; every status name starts with the node's fully qualified name.
+- :func:`output_publisher`: how the node makes the publishers of these messages.
 """
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Collection, Sequence
+from typing import Any, Collection, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
+from rclpy.event_handler import PublisherEventCallbacks
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
@@ -25,7 +27,7 @@ from ..sim.sensors import ImuModel
 from .. import frames as fr
 
 __all__ = ["PARTS", "StateArrays", "state_arrays", "StateMessages", "DiagnosticsInput", "diagnostic_statuses",
-           "set_stamp", "RateWindow"]
+           "set_stamp", "RateWindow", "output_publisher"]
 
 
 #: The state messages of :class:`StateMessages`, by attribute name (``imu_truth`` goes with ``imu``).
@@ -319,3 +321,12 @@ def diagnostic_statuses(d: DiagnosticsInput) -> list[DiagnosticStatus]:
         rec.message = f"not recording (record false); last bag {d.last_bag}"
         statuses.append(rec)
     return statuses
+
+
+def output_publisher(node: Any, msg_type: Any, topic: str, qos: Any) -> Any:
+    """A publisher of sim_node's outputs without rclpy's default event handlers (incompatible QoS
+    and type: two waitables per publisher that every executor wake-up walks: 13-23 us each on a 2-core host); a
+    subscriber's own default handlers still warn of a mismatch. The command subscriptions keep
+    theirs: there the warning is the node's to give."""
+    return node.create_publisher(msg_type, topic, qos,
+                                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))

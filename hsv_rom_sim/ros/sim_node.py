@@ -57,7 +57,6 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult  # noqa: E402
 from rclpy.clock import Clock as RosClock, ClockType  # noqa: E402
-from rclpy.event_handler import PublisherEventCallbacks  # noqa: E402
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -83,7 +82,8 @@ from ..sim.dynamics import load_dynamics  # noqa: E402
 from ..sim.envelope import describe_status  # noqa: E402
 from .params import coerce_callback, declare_table, given_parameters, int_to_double  # noqa: E402
 from .sim_services import SimServices  # noqa: E402
-from .sim_messages import DiagnosticsInput, RateWindow, StateMessages, diagnostic_statuses, state_arrays  # noqa: E402
+from .sim_messages import (DiagnosticsInput, RateWindow, StateMessages, diagnostic_statuses,  # noqa: E402
+                           output_publisher, state_arrays)
 
 if TYPE_CHECKING:                        # imported when a recording starts (mcap: ~60 ms)
     from ..bag.recorder import Recorder
@@ -178,32 +178,23 @@ class SimNode(SimServices, Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self.qos = qos
-        pub = self._state_publisher
-        self.pub_odom = pub(Odometry, "odom")
-        self.pub_modal = pub(JointState, "modal_states")
-        self.pub_fins = pub(JointState, "fin_state")
-        self.pub_imu = pub(Imu, "imu")
-        self.pub_diag = pub(DiagnosticArray, "/diagnostics")
-        self.pub_clock = pub(Clock, "/clock") if cfg.publish_clock else None
+        self.pub_odom = output_publisher(self, Odometry, "odom", qos)     # no event handlers (sim_messages)
+        self.pub_modal = output_publisher(self, JointState, "modal_states", qos)
+        self.pub_fins = output_publisher(self, JointState, "fin_state", qos)
+        self.pub_imu = output_publisher(self, Imu, "imu", qos)
+        self.pub_diag = output_publisher(self, DiagnosticArray, "/diagnostics", qos)
+        self.pub_clock = output_publisher(self, Clock, "/clock", qos) if cfg.publish_clock else None
         self.msgs = StateMessages.create(cfg.odom_frame_id, cfg.base_frame_id, self.state_names,
                                          self.dyn.modal_state_names, self.input_names)
         self.pub_imu_truth = None
         spec = ImuErrorSpec.from_mapping(cfg.imu_errors(), label="parameter imu_")
         if not spec.is_perfect:               # IMU errors: imu measured, imu_truth without them
             self.msgs.add_imu_errors(ImuModel(spec, 1.0 / cfg.publish_rate_hz, [cfg.sensor_seed]))
-            self.pub_imu_truth = pub(Imu, "imu_truth")
+            self.pub_imu_truth = output_publisher(self, Imu, "imu_truth", qos)
         self.m_diag = DiagnosticArray()
         self._outputs = [(p, k) for p, k in ((self.pub_odom, "odom"), (self.pub_modal, "modal"),
                          (self.pub_fins, "fins"), (self.pub_imu, "imu"), (self.pub_imu_truth, "imu_truth"),
                          (self.pub_clock, "clock")) if p is not None]
-
-    def _state_publisher(self, msg_type: Any, topic: str) -> Any:
-        """A publisher of the node's outputs (QoS :attr:`qos`) without rclpy's default event
-        handlers (incompatible QoS or type: two per publisher, each a waitable that every executor
-        wake-up adds to its wait set); a subscriber's own default handlers still warn of such a
-        mismatch. The command subscriptions keep theirs: there the warning is this node's to give."""
-        return self.create_publisher(msg_type, topic, self.qos,
-                                     event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
     def _start_stepper(self) -> None:
         cfg = self.cfg
@@ -414,8 +405,7 @@ class SimNode(SimServices, Node):
         self._last_t = float(row[S.C_T])
 
     def _wanted(self, pub: Any) -> bool:
-        # no subscriber nor recorder: no filling or serializing (serializing alone 20-35 us a
-        # message); the publishers are volatile: no late joiner is owed a message
+        # no subscriber nor recorder: nothing filled or serialized (volatile: no late joiner is owed one)
         return self.recorder is not None or pub.get_subscription_count() > 0
 
     def _send(self, pub: Any, msg: Any, now_ns: int) -> None:

@@ -146,7 +146,8 @@ def test_invalid_runtime_change_is_refused_and_the_previous_configuration_kept(n
     # still stepping in real time with the old settings
     lis = node["lis"]
     n0, t0, w0 = len(lis.messages("/odom")), _stamp(lis.messages("/odom")[-1]), time.monotonic()
-    lis.wait_for(lambda: len(lis.messages("/odom")) > n0 + 20, 10, "odometry after the refusal")
+    # 80 states (0.8 s at 100 Hz): over 20 a host pause or the listener's catch-up moved the ratio 0.4-2.0
+    lis.wait_for(lambda: len(lis.messages("/odom")) > n0 + 80, 15, "odometry after the refusal")
     rate = (_stamp(lis.messages("/odom")[-1]) - t0) / (time.monotonic() - w0)
     assert 0.5 < rate < 1.5, rate
     _, v = _diag(lis, "sim_node: envelope")

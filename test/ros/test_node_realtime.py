@@ -87,6 +87,7 @@ def test_real_time_ned_run_and_a_complete_bag_after_sigterm(tmp_path):
         try:
             lis.wait_for(lambda: len(lis.messages("/odom")) > 0 or p.poll() is not None, 90, "odometry")
             assert p.poll() is None, stop_node(p)[1][-3000:]
+            time.sleep(1.0)           # past the start-up: the listener has taken what arrived at once
             w0, n0 = time.monotonic(), len(lis.messages("/odom"))
             t0 = _stamp(lis.messages("/odom")[-1])
             time.sleep(3.0)
