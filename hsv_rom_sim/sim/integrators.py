@@ -184,8 +184,10 @@ class FixedStepSim:
                 self._rec_air = self._rec.air
             else:
                 self._rec = None                   # the generic step passes air= to the rates
-        # the record as the plain tuple the compiled entries take (rom/kernels.py, record_args)
-        self._rec_t = None if self._rec is None else tuple(self._rec)
+        self._rec_t = None                         # the record as the compiled entries take it
+        if self._rec is not None:
+            from ..rom.kernels import record_args
+            self._rec_t = record_args(self._rec)
         self._act_key: tuple | None = None
         self._flow_compiled = False
         self.dt = float(dt)

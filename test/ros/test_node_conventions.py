@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from node_harness import REPO, Listener, diag, start_node, stamp, stop_node, unique_ns
+from node_harness import REPO, Listener, diag, ros_args, start_node, stamp, stop_node, unique_ns
 
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy")
@@ -164,10 +164,10 @@ def test_two_nodes_take_one_params_file_and_are_told_apart(tmp_path):
         lis.close()
 
 
-def _start_named(ns, name, ros_args):
+def _start_named(ns, name, extra):
     import sys
     cmd = [sys.executable, "-m", "hsv_rom_sim.ros.sim_node", "--ros-args", "-r", f"__ns:={ns}",
-           "-r", f"__node:={name}", "-r", "/clock:=clock", *ros_args]
+           "-r", f"__node:={name}", "-r", "/clock:=clock", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=REPO, start_new_session=True)
 
@@ -313,7 +313,6 @@ def test_the_state_publishers_carry_no_event_handlers_and_the_command_inputs_kee
     wake-up walks (lockstep latency): the node's outputs have none, its command subscriptions
     keep the incompatible-QoS/type warnings (a user's mismatched command publisher is told)."""
     from hsv_rom_sim.ros.sim_node import SimNode
-    from node_harness import ros_args
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, args=["--ros-args", *ros_args(unique_ns("events")), "-p", "start_paused:=true",
                                   "-p", "publish_clock:=true", "-p", "imu_gyro_noise_density:=1e-4"])
