@@ -23,11 +23,17 @@ lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
+# the suite in two phases (test/conftest.py's `serial` marker): the tests that start no node and time
+# nothing on TEST_WORKERS pytest-xdist workers, then the `serial` ones (nodes, bags, real time) alone;
+# a phase that fails (or collects no test: pytest's exit 5) stops make with an error
+TEST_WORKERS ?= 2
 test: setup lint
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not slow and not serial" test
+	$(PY) -m pytest -q -m "serial and not slow" test
 
 test-all: setup lint
-	$(PY) -m pytest -q -m "slow or not slow" test
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not serial" test
+	$(PY) -m pytest -q -m "serial" test
 
 demo: setup
 	$(PY) -m hsv_rom_sim.demo

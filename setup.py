@@ -57,6 +57,7 @@ setup(
         'test': [
             'pytest>=7',
             'pytest-timeout',
+            'pytest-xdist',
             'hypothesis>=6',
             'rosbags>=0.10',
             'colcon-core',

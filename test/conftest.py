@@ -1,7 +1,12 @@
 """Shared test set-up: the ROS domain, discovery on this host only, and a foreign sim_node.
 
 - ROS_DOMAIN_ID: the user's when set (the suite runs beside the user's live ROS graph and must
-  pass there); otherwise one from the pid, so that two parallel runs of the suite do not meet.
+  pass there); otherwise one from the pid, so that two parallel runs of the suite do not meet
+  (and one per pytest-xdist worker, from the worker's own pid).
+- The ``serial`` marker: the rooms whose tests start nodes, processes on a schedule or time
+  wall-clock behaviour (ROS, bag, real-time, analysis of recorded runs; any ``ros`` test; a module
+  that sets ``pytestmark = pytest.mark.serial``). ``make test`` runs the other tests on two
+  pytest-xdist workers first, then these alone, so no timing is judged beside another test.
 - ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST unless the user set it.
 - A *foreign* sim_node, with the default name /sim_node in the root namespace and its /clock,
   runs for the whole session whenever a ROS test is collected (HSV_TEST_FOREIGN_NODE=0 turns it
@@ -18,11 +23,27 @@ import time
 
 import pytest
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 200))
+if "ROS_DOMAIN_ID" not in os.environ or os.environ.get("HSV_TEST_DOMAIN_FROM_PID") == "1":
+    os.environ["HSV_TEST_DOMAIN_FROM_PID"] = "1"      # inherited by xdist workers: each its own
+    os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 200)
+
+#: the rooms (test/<room>/) whose every test is ``serial`` (see above)
+SERIAL_ROOMS = ("ros", "bag", "realtime", "analysis")
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 FOREIGN_PARAMS = ["step_rate_hz:=100.0", "publish_rate_hz:=10.0", "diagnostics_rate_hz:=2.0",
                   "publish_clock:=true"]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    root = config.rootpath / "test"
+    for item in items:
+        try:
+            room = item.path.relative_to(root).parts[0]
+        except ValueError:
+            continue
+        if room in SERIAL_ROOMS or item.get_closest_marker("ros"):
+            item.add_marker(pytest.mark.serial)
 
 
 def _wants_foreign(session: pytest.Session) -> bool:
