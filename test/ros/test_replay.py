@@ -222,8 +222,10 @@ def test_rate_offset_duration_filter_remap_and_qos(bag, tmp_path):
     fin_window = [m.msg.data[0] for m in r.messages(T("/hsv/fin_cmd"), start_ns=t_first + 1_000_000_000,
                                                     end_ns=t_first + 2_000_000_000)]
     lis = Listener([(T("/replayed/modal"), JointState, _reliable(1000)),
+                    # deep enough for the window at once: a reader matched late gets the writer's
+                    # transient-local history in one burst (a depth of 5 lost the first of 6)
                     (T("/hsv/fin_cmd"), Float64MultiArray,
-                     QoSProfile(depth=5, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
+                     QoSProfile(depth=50, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
                     (T("/clock"), Clock, QoSProfile(depth=10))])
     try:
         out = _replay(bag, "--rate", "2.0", "--start-offset", "1.0", "--playback-duration", "1.0",
