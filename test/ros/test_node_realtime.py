@@ -149,9 +149,19 @@ def test_envelope_hold_freezes_at_the_last_state_inside():
             assert "above max" in v["fin1"]
             _, tv = _diag(lis, "sim_node: timing")
             assert tv["state"] == "held"
-            fins = [m.position[0] for m in lis.messages("/fin_state")]
-            # 300 deg/s rate limit at 500 Hz: the last fin inside is within 0.6 deg of the maximum
-            assert fins and max(fins) <= fin_hi and max(fins) > fin_hi - math.radians(0.61), fins[-5:]
+            # 300 deg/s rate limit at 500 Hz: the last fin inside is within 0.6 deg of the maximum.
+            # The held state is published once the node sees the halt, which may reach this
+            # listener after the ERROR status: wait for it (5 s), then judge what arrived
+            near = fin_hi - math.radians(0.61)
+
+            def fins_now() -> list[float]:
+                return [m.position[0] for m in lis.messages("/fin_state")]
+            try:
+                lis.wait_for(lambda: bool(fins_now()) and max(fins_now()) > near, 5, "the held state")
+            except TimeoutError:
+                pass                                   # judged below, with what arrived
+            fins = fins_now()
+            assert fins and max(fins) <= fin_hi and max(fins) > near, fins[-5:]
             n = len(fins)
             time.sleep(0.5)
             assert len(lis.messages("/fin_state")) == n
