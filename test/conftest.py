@@ -26,10 +26,10 @@ import pytest
 if "ROS_DOMAIN_ID" not in os.environ or os.environ.get("HSV_TEST_DOMAIN_FROM_PID") == "1":
     os.environ["HSV_TEST_DOMAIN_FROM_PID"] = "1"      # inherited by xdist workers: each its own
     os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 200)
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 #: the rooms (test/<room>/) whose every test is ``serial`` (see above)
 SERIAL_ROOMS = ("ros", "bag", "realtime", "analysis")
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 FOREIGN_PARAMS = ["step_rate_hz:=100.0", "publish_rate_hz:=10.0", "diagnostics_rate_hz:=2.0",
                   "publish_clock:=true"]

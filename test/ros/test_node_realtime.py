@@ -157,7 +157,7 @@ def test_envelope_hold_freezes_at_the_last_state_inside():
             def fins_now() -> list[float]:
                 return [m.position[0] for m in lis.messages("/fin_state")]
             try:
-                lis.wait_for(lambda: bool(fins_now()) and max(fins_now()) > near, 5, "the held state")
+                lis.wait_for(lambda: any(f > near for f in fins_now()), 5, "the held state")
             except TimeoutError:
                 pass                                   # judged below, with what arrived
             fins = fins_now()
