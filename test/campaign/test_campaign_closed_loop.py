@@ -88,16 +88,41 @@ def test_bad_closed_loop_or_sensor_config_names_the_field(cfg, msg):
 
 def test_the_cli_flies_the_shipped_closed_loop_config(tmp_path):
     """``monte_carlo config/campaign_closed_loop.yaml`` (vehicle dispersions, gyro errors,
-    turbulence) end to end, with a reference check: exit 0, the realised gyro biases and the
-    vehicle quantities in the sensitivity, ROM vs plant within eq. 16 max 5 %."""
+    turbulence) end to end: exit 0, the realised gyro biases and the vehicle quantities in the
+    sensitivity. The plant's check of the same campaign is the next test, on a shorter flight
+    (the plant takes ~45 s of a 2-core host for this config's 4 s)."""
     import json
     from pathlib import Path
 
     from hsv_rom_sim.campaign.cli import main
     cfg = Path(__file__).resolve().parents[2] / "config" / "campaign_closed_loop.yaml"
-    assert main([str(cfg), "--runs", "4", "--out", str(tmp_path), "--no-plots", "--reference-runs", "1"]) == 0
+    assert main([str(cfg), "--runs", "4", "--out", str(tmp_path), "--no-plots", "--reference-runs", "0"]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     rho = s["sensitivity"]["rho"]["final phi"]
     assert {"imu:gyro_bias_x", "mass_scale", "coeff_scale:L", "cg_x"} <= set(rho)
-    assert max(s["reference_check"]["max_norm_error"].values()) <= 0.05
     assert s["closed_loop"]["rate_source"] == "imu" and s["sensors"]["imu"]["gyro_bias_sigma"] == [1e-3] * 3
+    assert s["air"]["turbulence"] == "severe"
+
+
+def test_the_cli_checks_the_shipped_closed_loop_campaign_against_the_plant(tmp_path):
+    """The shipped closed-loop config with its flight shortened to 1.5 s (a pitch step at 0.3 s,
+    a roll step at 0.8 s; the rest as shipped: severe turbulence, dispersed vehicles, the noisy
+    biased gyro): ``--reference-runs 1`` flies run 0 by the reference plant too, and summary.json's
+    reference check has ROM vs plant within eq. 16 max 5 %."""
+    import json
+    from pathlib import Path
+
+    import yaml
+
+    from hsv_rom_sim.campaign.cli import main
+    shipped = Path(__file__).resolve().parents[2] / "config" / "campaign_closed_loop.yaml"
+    cfg = yaml.safe_load(shipped.read_text())
+    cfg["closed_loop"].update(duration_s=1.5, steps=["theta,0.3,none,2.0", "phi,0.8,none,5.0"])
+    short = tmp_path / "short.yaml"
+    short.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "out"
+    assert main([str(short), "--runs", "2", "--out", str(out), "--no-plots", "--reference-runs", "1"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    err = s["reference_check"]["max_norm_error"]
+    assert err and max(err.values()) <= 0.05, err
+    assert s["air"]["turbulence"] == "severe" and s["dispersions"] and s["sensors"]["imu"]
