@@ -8,9 +8,12 @@ STAMP  := $(VENV)/.installed
 
 # the package's bytecode, as a regular (non-editable) install writes it: an environment with
 # PYTHONDONTWRITEBYTECODE set would otherwise compile every module from source in every process
-# (sim_node's start-up: ~0.25 s on a 2-core host); stale files are told by the sources' times
+# (sim_node's start-up: ~0.25 s on a 2-core host); stale files are told by the sources' times.
+# Then the stepping process's kernels built ahead of time (sim/aot_build.py, once per version and
+# CPU, ~30 s; needs a C compiler): sim_node's stepper then starts without loading numba (~1.5 s)
 setup: $(STAMP)
 	$(PY) -m compileall -q hsv_rom_sim
+	$(PY) -m hsv_rom_sim.sim.aot_build --if-missing || echo "(sim_node's stepper will start on numba's JIT)"
 
 $(STAMP): setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)

@@ -70,8 +70,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--ack-fd", type=int, help="write end of the acknowledgement pipe")
     ap.add_argument("--no-warm", action="store_true", help="do not load the compiled step early")
     a = ap.parse_args(argv)
+    aot = False
     if not a.no_warm:
-        warm_kernels()
+        from ..util.aot import aot_path, load_aot
+        aot = load_aot() is not None       # built ahead of time: the first step without numba
+        if not aot:
+            from ..util.jit import jit_available
+            if jit_available():
+                print(f"stepper: no ahead-of-time build of the kernels for this host ({aot_path().parent.name}): "
+                      "numba's JIT starts them (~1.5 s more); `python -m hsv_rom_sim.sim.aot_build` builds "
+                      "them once", file=sys.stderr, flush=True)
+            warm_kernels()
     if a.stdin:
         raw = sys.stdin.readline()
     elif a.config:
@@ -84,4 +93,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = StepperConfig(**json.loads(raw))
     wake = Wake(a.wake_fd, None) if a.wake_fd is not None else None
     ack = Wake(None, a.ack_fd) if a.ack_fd is not None else None
+    if aot and cfg.dynamics.get("compiled") is None:
+        cfg.dynamics = {**cfg.dynamics, "compiled": "aot"}
     return run_stepper(cfg, wake, ack)

@@ -258,7 +258,7 @@ def _check_version(path: Path, header: Mapping[str, Any], version: int, check_ve
 
 def _load_envelope(path: Path, header: dict[str, Any], arrays: dict[str, np.ndarray],
                    expect_plant: Any, check_version: bool, plant_modules: Iterable[str],
-                   compiled: bool | None) -> Any:
+                   compiled: bool | str | None) -> Any:
     """An envelope-form model (rom/envelope/model.py), validated like the paper form's."""
     from .envelope.model import FORMAT_VERSION as ENV_VERSION, EnvelopeModel
     missing = [k for k in _ENVELOPE_REQUIRED if k not in arrays]
@@ -280,12 +280,13 @@ def _load_envelope(path: Path, header: dict[str, Any], arrays: dict[str, np.ndar
 def load_model(path: str | os.PathLike | None = None, *,
                expect_plant: Plant | Mapping[str, Any] | str | None = None,
                check_version: bool = True, plant_modules: Iterable[str] = (),
-               compiled: bool | None = None) -> Any:
+               compiled: bool | str | None = None) -> Any:
     """Load and validate a model file (the paper form's :class:`RomModel` or an envelope-form
     ``EnvelopeModel``, by the header's format) (default: :func:`default_model_path`).
 
     ``compiled``: build the compiled rate (numba; None = when available, False = the numpy path
-    only, e.g. a process that evaluates a few points and never steps).
+    only, e.g. a process that evaluates a few points and never steps; ``"aot"`` = through this
+    host's ahead-of-time build when there is one (util/aot.py: numba is not loaded), else as None).
 
     ``expect_plant`` (a Plant, a plant spec mapping, or a plant id) refuses a model trained for
     another plant or plant configuration (see :func:`_check_plant`: declared identity exact,

@@ -23,6 +23,7 @@ tolerance; the model keeps the active terms only.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Literal, Sequence
@@ -30,6 +31,7 @@ from typing import Any, Callable, Iterable, Literal, Sequence
 import numpy as np
 
 from ..plants.base import SampleBox
+from ..util.aot import load_aot
 from ..util.jit import jit_available
 from .basis import BasisKind, EvaluatorMode, PolynomialBasis, TermEvaluator, as_basis_kind, as_evaluator_mode, \
     to_monomial
@@ -284,7 +286,7 @@ class RomModel:
                  reference: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                  trim: tuple[np.ndarray, np.ndarray] | None = None,
                  metrics: dict[str, Any] | None = None, info: dict[str, Any] | None = None,
-                 evaluator_mode: str = "auto", compiled: bool | None = None) -> None:
+                 evaluator_mode: str = "auto", compiled: bool | str | None = None) -> None:
         self.plant_id = str(plant_id)
         self.plant_spec = dict(plant_spec)
         self.state_names = tuple(state_names)
@@ -432,13 +434,22 @@ class RomModel:
         self.rate = rate
         #: the compiled-rate record (rom/kernels.py's protocol), or None: the numpy path serves
         self.compiled: Any = None
+        #: the ahead-of-time build the compiled calls go through (util/aot.py), or None: numba's
+        self.kernels: Any = None
         want = getattr(self, "_want_compiled", None)
-        if form == "1step" and (jit_available() if want is None else want):
+        aot = load_aot() if form == "1step" and want == "aot" else None
+        if form == "1step" and (aot is not None or (jit_available() if want in (None, "aot") else bool(want))):
             # one compiled call instead of ~8 numpy calls (rom/kernels.py); same monomial form
-            from .kernels import poly_rate, poly_rate_bound
+            from .records import poly_rate
             rec = poly_rate(self.poly_index, center, inv_hw, mbasis.exponents[mono_terms], mono_coef)
             #: state rates (n,) at one state x (n,) and input u (m,): one compiled call
-            rate_compiled = poly_rate_bound(rec)
+            rate_compiled: Callable[[np.ndarray, np.ndarray], np.ndarray]
+            if aot is not None and aot.supports(rec):
+                self.kernels = aot
+                rate_compiled = functools.partial(aot.rate_point, tuple(rec))
+            else:
+                from .kernels import poly_rate_bound
+                rate_compiled = poly_rate_bound(rec)
             rate_compiled(np.zeros(n), np.zeros(m))          # compile, or load from the cache, now
             self.compiled = rec
             self.rate = rate_compiled

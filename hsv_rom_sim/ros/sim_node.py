@@ -235,7 +235,7 @@ class SimNode(SimServices, Node):
         outside = self.run.initial_outside_text(cfg, self.dyn.envelope_kind)
         if outside:
             log.error(outside)
-        what = spec.get("model_path") if cfg.plant == "rom" else (spec.get("model_path") or spec.get("plant"))
+        what = spec.get("model_path") or (spec.get("plant") if cfg.plant != "rom" else None) or "default model"
         log.info(f"{cfg.plant} {what} | {len(self.state_names)} states, inputs {self.input_names} "
                  f"({cfg.fin_cmd_mode}) | step {cfg.step_rate_hz:g} Hz, publish {cfg.publish_rate_hz:g} Hz, "
                  f"rtf {cfg.real_time_factor:g} | "

@@ -12,8 +12,8 @@ import numpy as np
 from ..plants.flow import VehicleDispersion
 from .air import AirSource, AirSpec
 
-__all__ = ["RateFn", "compiled_rate", "accepts_air", "check_air", "check_air_spec", "accepts_vehicle",
-           "vehicle_rates"]
+__all__ = ["RateFn", "compiled_rate", "compiled_kernels", "accepts_air", "check_air", "check_air_spec",
+           "accepts_vehicle", "vehicle_rates"]
 
 RateFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -22,6 +22,12 @@ def compiled_rate(dyn: Any) -> Any:
     """The dynamics' compiled rate record (rom/kernels.py's protocol), or None: a model loaded
     with numba offers one as ``compiled``; plants, bare callables and the numpy path do not."""
     return getattr(dyn, "compiled", None)
+
+
+def compiled_kernels(dyn: Any) -> Any:
+    """The ahead-of-time build that steps the dynamics' record (util/aot.py's AotKernels: ``step``
+    and ``rate_point`` as sim/kernels.py's), or None: numba's JIT (sim/kernels.py) does."""
+    return getattr(dyn, "kernels", None)
 
 
 def accepts_air(dyn: Any) -> bool:

@@ -21,7 +21,9 @@ Any of them may add ``"envelope_box": {name: {min, max, unit}}`` (SI; ``SampleBo
 envelope to check instead of the default one (e.g. a plant flown inside a box of the user's), and
 ``"plant_modules": [...]``: modules the user trusts at run time for a plant
 spec that is not built in (the node's ``plant_modules`` parameter). A plant spec read from a model
-file imports nothing else (``plants.base.resolve_plant_class``).
+file imports nothing else (``plants.base.resolve_plant_class``). ``"compiled"`` picks a ROM's rate:
+None (numba's JIT when there), False (numpy), "aot" (this host's ahead-of-time build when there
+is one, util/aot.py: the stepping process's start-up without numba; else as None).
 """
 from __future__ import annotations
 
@@ -156,6 +158,8 @@ class RomDynamics:
         self.rates: Callable[[np.ndarray, np.ndarray], np.ndarray] = model.rates
         #: the compiled-rate record (rom/kernels.py) or None: FixedStepSim's compiled step
         self.compiled = getattr(model, "compiled", None)
+        #: the ahead-of-time build that steps the record (util/aot.py), or None: numba's JIT
+        self.kernels = getattr(model, "kernels", None)
         #: the plant the model was trained on (its declared spec) and the model's form; a form
         #: whose inputs are flow variables takes the air (sim/air.py): ``accepts_air``, its
         #: ``rates(X, U, air=A (N, 9))``
@@ -181,7 +185,7 @@ class RomDynamics:
 
 
 def _load_model(path: str | None, plant_modules: tuple[str, ...] = (),
-                compiled: bool | None = None) -> Any:
+                compiled: bool | str | None = None) -> Any:
     from ..rom import model_file   # imported lazily: the sim core works without a ROM
     return model_file.load_model(model_file.shipped_model_path(path), plant_modules=plant_modules,
                                  compiled=compiled)
@@ -201,7 +205,7 @@ def load_dynamics(spec: Mapping[str, Any]) -> PlantDynamics | RomDynamics:
 def _load_dynamics(spec: Mapping[str, Any]) -> PlantDynamics | RomDynamics:
     kind = spec.get("kind", "rom")
     trusted = tuple(spec.get("plant_modules") or ())
-    compiled = spec.get("compiled")           # None: when numba is there; False: numpy only
+    compiled = spec.get("compiled")           # None: when numba is there; False: numpy only; "aot"
     if kind not in DYNAMICS_KINDS:
         raise ValueError(f"plant: must be one of {list(DYNAMICS_KINDS)}, got {kind!r}")
     if kind == "rom":

@@ -28,9 +28,10 @@ import numpy as np
 from ..plants.flow import VehicleDispersion
 from .actuator import IDEAL_ACTUATOR, FinActuator
 from .air import AirSource
-from .capabilities import (RateFn, accepts_air, accepts_vehicle, check_air, check_air_spec, compiled_rate,
-                           vehicle_rates)
+from .capabilities import (RateFn, accepts_air, accepts_vehicle, check_air, check_air_spec, compiled_kernels,
+                           compiled_rate, vehicle_rates)
 from .envelope import Envelope, FlowEnvelope
+from .records import StepParams
 
 __all__ = ["rk4_step", "rk4_step_batch", "step_batch", "StepStatus", "FixedStepSim", "Trajectory",
            "simulate_rk4", "simulate_rk4_batch", "integrate_rk45", "step_params", "compiled_rate",
@@ -46,12 +47,11 @@ def _kernels() -> Any:
 
 def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: int, m: int,
                 flow_names: Sequence[str] | None = None) -> Any:
-    """The :class:`sim.kernels.StepParams` of an actuator, an envelope (or None) and ``dt``.
+    """The :class:`sim.records.StepParams` of an actuator, an envelope (or None) and ``dt``.
 
     A :class:`FlowEnvelope` is checked by the compiled step when ``flow_names`` (the flow
     variables the rate record's ``flow_into`` computes, rom.kernels.record_flow_names) holds its
     flow variables; else its state and input box only (the caller checks the flow)."""
-    StepParams = _kernels().StepParams
     L, lag, r = actuator.kernel_params(dt)
     fcol, flo, fhi, nflow = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), 0
     if envelope is None:
@@ -185,9 +185,12 @@ class FixedStepSim:
             else:
                 self._rec = None                   # the generic step passes air= to the rates
         self._rec_t = None                         # the record as the compiled entries take it
+        #: the compiled step and rate: numba's (sim/kernels.py) or the dynamics' ahead-of-time build
+        self._K: Any = None
         if self._rec is not None:
-            from ..rom.kernels import record_args
+            from ..rom.records import record_args
             self._rec_t = record_args(self._rec)
+            self._K = compiled_kernels(rate) or _kernels()
         self._act_key: tuple | None = None
         self._flow_compiled = False
         self.dt = float(dt)
@@ -270,8 +273,8 @@ class FixedStepSim:
         X = np.empty((K + 1, n)) if X is None else X
         F = np.empty((K + 1, m)) if F is None else F
         FR = np.empty((K + 1, m)) if FR is None else FR
-        if self._rec_t is not None and self.envelope is None and self.air is None:
-            k = _kernels().run(self._rec_t, self._params(), self.x, self.fins, self.fin_rate, cmds, X, F, FR)
+        if self._rec_t is not None and self.envelope is None and self.air is None and hasattr(self._K, "run"):
+            k = self._K.run(self._rec_t, self._params(), self.x, self.fins, self.fin_rate, cmds, X, F, FR)
             if k:
                 self.x, self.fins, self.fin_rate = X[k].copy(), F[k].copy(), FR[k].copy()
                 self.k += k
@@ -295,8 +298,7 @@ class FixedStepSim:
         """x_dot (n,) at the current (x, fins) by the dynamics this run steps: its compiled record
         (with the air and vehicle it holds) or its rates, in the air of the last step taken."""
         if self._rec is not None:
-            from ..rom.kernels import rate_point
-            return rate_point(self._rec_t, self.x, self.fins)
+            return self._K.rate_point(self._rec_t, self.x, self.fins)
         if self.air is not None and self._air_last is not None:
             return self._rates_air(self.x[None, :], self.fins[None, :], air=self._air_last[None, :])[0]
         return np.asarray(self.rate(self.x, self.fins), dtype=float)
@@ -328,7 +330,7 @@ class FixedStepSim:
         :meth:`FlowEnvelope.inside_point` does, in moving air too), else None."""
         if not isinstance(env, FlowEnvelope) or self._rec is None:
             return None
-        from ..rom.kernels import record_flow_names
+        from ..rom.records import record_flow_names
         names = record_flow_names(self._rec)
         return names if names is not None and env.checks_flow_of(names) else None
 
@@ -336,8 +338,8 @@ class FixedStepSim:
         """:meth:`step` through the compiled step (sim/kernels.py): the same arithmetic,
         envelope status included, in one call."""
         env = self.envelope
-        x, fins, fin_rate, code, st, nout = _kernels().step(self._rec_t, self._params(), self.x, self.fins,
-                                                            np.asarray(cmd, dtype=float))
+        x, fins, fin_rate, code, st, nout = self._K.step(self._rec_t, self._params(), self.x, self.fins,
+                                                         np.asarray(cmd, dtype=float))
         if code == 2:
             self.status = StepStatus.DIVERGED
             return self.status
@@ -355,7 +357,7 @@ class FixedStepSim:
         if self._rec is None:
             self.rate(self.x, self.fins)
         else:
-            _kernels().step(self._rec_t, self._params(), self.x, self.fins, self.fins)
+            self._K.step(self._rec_t, self._params(), self.x, self.fins, self.fins)
 
     def _take(self, x: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
               outside: np.ndarray | None, n_outside: int) -> StepStatus:

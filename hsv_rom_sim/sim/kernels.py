@@ -18,19 +18,17 @@ the caller, which knows the guard's variables).
 """
 from __future__ import annotations
 
-from collections import namedtuple
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from ..rom.kernels import as_record, flow_into, rate_into, record_args
+from ..rom.kernels import as_record, flow_into, rate_into, rate_point, record_args
 from ..util.jit import kernel_cache
+from .records import StepParams
 
-__all__ = ["StepParams", "step", "run", "rk4_point", "dryden_block"]
+__all__ = ["StepParams", "step", "run", "rate_point", "rk4_point", "dryden_block"]
 
-StepParams = namedtuple("StepParams", ["dt", "L", "lag", "r", "lo_all", "hi_all", "lo", "hi", "eidx",
-                                       "fcol", "flo", "fhi", "nflow"])
 _EIDX = StepParams._fields.index("eidx")
 
 with kernel_cache():

@@ -36,8 +36,9 @@ def jit_available() -> bool:
 
 
 def kernel_sources() -> list[Path]:
-    """Every source file holding compiled kernels (``hsv_rom_sim/**/kernels.py``), sorted."""
-    return sorted(_PKG.glob("**/kernels.py"))
+    """Every source file holding compiled kernels or the records they take
+    (``hsv_rom_sim/**/kernels.py``, ``**/records.py``), sorted."""
+    return sorted([*_PKG.glob("**/kernels.py"), *_PKG.glob("**/records.py")])
 
 
 @lru_cache(maxsize=1)

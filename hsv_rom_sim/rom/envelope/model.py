@@ -14,6 +14,7 @@ names, units, physics spec, envelope, metrics), per class k ``outputs_k``, ``exp
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from ...plants.base import SampleBox
 from ...plants.flow import FlowPhysics, VehicleDispersion, physics_from_spec
+from ...util.aot import load_aot
 from ...util.jit import jit_available
 from .config import ResolvedEnvelope
 from .fit import features, legendre_to_monomial
@@ -63,7 +65,7 @@ class EnvelopeModel:
                  envelope: ResolvedEnvelope, box: SampleBox, center: np.ndarray,
                  half_width: np.ndarray, classes: Sequence[ParityClass],
                  trim: tuple[np.ndarray, np.ndarray], metrics: Mapping[str, Any] | None = None,
-                 info: Mapping[str, Any] | None = None, compiled: bool | None = None) -> None:
+                 info: Mapping[str, Any] | None = None, compiled: bool | str | None = None) -> None:
         self.plant_id = str(plant_id)
         self.plant_spec = dict(plant_spec)
         self.state_names, self.state_units = tuple(state_names), tuple(state_units)
@@ -107,9 +109,11 @@ class EnvelopeModel:
         self.compiled: Any = None
         self.rate = self._rate_numpy
         want = self._want_compiled
+        aot = load_aot() if want == "aot" else None       # built ahead of time: no numba loaded
+        self.kernels: Any = None
         if self.physics.kind == "rigid_body_modal" and len(self.classes) == 2 and \
-                (jit_available() if want is None else want):
-            from .kernels import env_rate, rate_point
+                (aot is not None or (jit_available() if want in (None, "aot") else bool(want))):
+            from .records import env_rate
             from ...plants.ic3x.atmosphere import _LAYERS
             from ...plants.ic3x.rigid import FIN_MIX
             p = self.physics.params()
@@ -121,10 +125,16 @@ class EnvelopeModel:
                 ex, mono = legendre_to_monomial(c.exponents, c.coef)
                 cls.append((c.outputs, ex, mono * c.scale[:, None]))
             rec = env_rate(prm, np.array(_LAYERS), FIN_MIX, self.center, 1.0 / self.half_width, cls)
+            if aot is not None and aot.supports(rec):
+                self.kernels = aot
+                point = functools.partial(aot.rate_point, tuple(rec))
+            else:
+                from .kernels import rate_point
+                point = functools.partial(rate_point, rec)
 
             def rate_compiled(x: np.ndarray, u: np.ndarray) -> np.ndarray:
                 """State rates (n,) at one state x (n,) and input u (m,): one compiled call."""
-                return rate_point(rec, x, u)
+                return point(x, u)
             rate_compiled(self.trim[0], self.trim[1])          # compile (or load) now
             self.compiled = rec
             self.rate = rate_compiled
@@ -135,7 +145,7 @@ class EnvelopeModel:
         record's ``veh``; the model's own record stays nominal), or None without numba."""
         if self.compiled is None:
             return None
-        from .kernels import vehicle_rows
+        from .records import vehicle_rows
         V = vehicle_rows(vehicle, len(self.physics.load_names))
         if V.shape[0] != 1:
             raise ValueError(f"vehicle: one vehicle for the single-point record, got {V.shape[0]}")
@@ -254,7 +264,7 @@ class EnvelopeModel:
 
     @classmethod
     def from_file_parts(cls, header: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
-                        compiled: bool | None = None) -> EnvelopeModel:
+                        compiled: bool | str | None = None) -> EnvelopeModel:
         names = tuple(header["state_names"]) + tuple(header["input_names"])
         box = SampleBox(names, arrays["box_lo"], arrays["box_hi"], tuple(header["box_units"]))
         classes = [ParityClass(arrays[f"outputs_{k}"], arrays[f"exponents_{k}"], arrays[f"coef_{k}"],

@@ -1,0 +1,115 @@
+"""The stepping process's kernels built ahead of time (util/aot.py, sim/aot_build.py): the same
+bits as numba's JIT, no numba loaded, keyed by the kernels and the CPU, and a missing or broken
+build falls back to the JIT."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsv_rom_sim.util import aot
+from hsv_rom_sim.util.jit import jit_available
+
+pytestmark = pytest.mark.skipif(not jit_available(), reason="numba not installed (the 'fast' extra)")
+
+#: flies 2,000 steps (1-deg sines on the four fins, the envelope guard on) in a new process with
+#: the dynamics loaded compiled=argv[2]; prints whether numba was loaded and the kernels' class
+FLY = """
+import json, sys
+import numpy as np
+from hsv_rom_sim.sim.dynamics import load_dynamics
+from hsv_rom_sim.sim.envelope import make_envelope
+from hsv_rom_sim.sim.integrators import FixedStepSim
+model, compiled, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+d = load_dynamics({"kind": "rom", "model_path": model, "compiled": compiled})
+x0, u0 = d.trim
+sim = FixedStepSim(d, 1e-3, x0, u0, envelope=make_envelope(d, d.state_names, d.input_names, "warn", [], 0.0))
+X = []
+for k in range(2000):
+    sim.step(u0 + np.deg2rad(1.0) * np.sin(k * 1e-3 * np.array([3.0, 5.0, 7.0, 11.0])))
+    X.append(np.concatenate([sim.x, sim.state_rate(), [sim.n_outside]]))
+np.save(out, np.array(X))
+print(json.dumps({"numba": "numba" in sys.modules, "kernels": type(d.kernels).__name__}))
+"""
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    """This host's build (``make setup`` made it), or one built here (about 20-30 s)."""
+    p = aot.aot_path()
+    if p.is_file():
+        return p
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler: numba.pycc cannot build (the stepper starts on numba's JIT)")
+    from hsv_rom_sim.sim.aot_build import build_aot
+    return build_aot(quiet=True)
+
+
+def _fly(model: str, compiled: object, out: Path) -> tuple[dict, np.ndarray]:
+    p = subprocess.run([sys.executable, "-c", FLY, model, json.dumps(compiled), str(out)], check=True,
+                       capture_output=True, text=True, timeout=300)
+    return json.loads(p.stdout.strip().splitlines()[-1]), np.load(out)
+
+
+@pytest.mark.parametrize("model", ["envelope", "paper"])
+def test_the_built_step_and_rate_equal_the_jit_bit_for_bit_without_loading_numba(model, built, tmp_path):
+    """Both shipped models' records through the build (compiled: "aot") and through numba's JIT
+    (compiled: None), each in a process of its own: every state, state rate and envelope count of
+    2,000 steps equal in every bit; the build's process never imports numba."""
+    info, X = _fly(model, "aot", tmp_path / "aot.npy")
+    assert info == {"numba": False, "kernels": "AotKernels"}
+    info_jit, Xj = _fly(model, None, tmp_path / "jit.npy")
+    assert info_jit == {"numba": True, "kernels": "NoneType"}
+    assert X.shape == Xj.shape == (2000, 2 * 16 + 1)
+    np.testing.assert_array_equal(X, Xj)
+    assert np.ptp(X[:, 10]) > 1e-4                  # theta moved: the fins did something
+
+
+def test_the_build_is_keyed_by_the_kernel_sources_and_the_cpu(monkeypatch, tmp_path):
+    """Another kernel source (or another CPU) is another directory: a stale or foreign build is
+    never loaded."""
+    base = aot.aot_dir()
+    assert base.name.endswith("-" + aot._cpu_key()) and "numba" in base.name
+    src = tmp_path / "kernels.py"
+    src.write_text("# a changed kernel\n")
+    import hsv_rom_sim.util.jit as jit
+    monkeypatch.setattr(jit, "kernel_sources", lambda: [src])
+    aot.aot_dir.cache_clear()
+    try:
+        assert aot.aot_dir() != base and aot.aot_dir().parent == base.parent
+    finally:
+        aot.aot_dir.cache_clear()
+
+
+def test_a_missing_or_broken_build_is_none_and_the_model_steps_on_the_jit(tmp_path):
+    """No file, or a file that is no extension module: load_aot gives None, and a model loaded
+    with compiled="aot" where there is no build is numba's compiled model."""
+    assert aot.load_aot(tmp_path / "none.so") is None
+    bad = tmp_path / "bad.so"
+    bad.write_bytes(b"not an ELF file")
+    assert aot.load_aot(bad) is None
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "empty"), "PATH": "/usr/bin:/bin"}
+    code = ("from hsv_rom_sim.sim.dynamics import load_dynamics; import sys; "
+            "d = load_dynamics({'kind': 'rom', 'model_path': 'paper', 'compiled': 'aot'}); "
+            "print(d.compiled is not None, d.kernels is None, 'numba' in sys.modules)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       env={**env, "PYTHONPATH": str(Path(__file__).resolve().parents[2])})
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split() == ["True", "True", "True"]
+
+
+def test_the_stepper_says_once_that_it_starts_on_the_jit_without_a_build(tmp_path):
+    """The stepping process, with no build for its cache directory, loads numba's kernels and
+    says so in one line naming the command that builds them."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "empty"), "PATH": "/usr/bin:/bin",
+           "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    p = subprocess.run([sys.executable, "-m", "hsv_rom_sim.realtime", "--stdin"], input="", capture_output=True,
+                       text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = [ln for ln in p.stderr.splitlines() if "ahead-of-time" in ln]
+    assert len(lines) == 1 and "python -m hsv_rom_sim.sim.aot_build" in lines[0], p.stderr
