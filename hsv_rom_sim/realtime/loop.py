@@ -368,15 +368,16 @@ class Stepper:
                  dt=self.cfg.dt, real_time_factor=self.rtf, final_k=self.sim.k)
 
 
-def run_stepper(cfg: StepperConfig, wake: Wake | None = None, ack: Wake | None = None) -> int:
-    """Attach, build the dynamics and the step, run; returns the process exit code (0 done,
-    2 could not start, 3 orphaned)."""
+def run_stepper(cfg: StepperConfig, wake: Wake | None = None, ack: Wake | None = None,
+                dyn: Any = None) -> int:
+    """Attach, build the dynamics (unless ``dyn``: built from ``cfg.dynamics`` already) and the
+    step, run; returns the process exit code (0 done, 2 could not start, 3 orphaned)."""
     from ..sim.dynamics import load_dynamics
     layout = S.Layout(**cfg.layout)
     shared = S.SharedSim(layout, name=cfg.shm_name, create=False, wake=wake, ack=ack)
     shared.ctl[S.PID] = os.getpid()
     try:
-        stepper = Stepper(cfg, shared, load_dynamics(cfg.dynamics))
+        stepper = Stepper(cfg, shared, load_dynamics(cfg.dynamics) if dyn is None else dyn)
     except Exception as exc:   # report and exit: the node shows the reason
         print(f"stepper: cannot start: {exc}", file=sys.stderr, flush=True)
         shared.ctl[S.STATUS] = S.Status.ERROR

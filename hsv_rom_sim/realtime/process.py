@@ -62,6 +62,28 @@ def warm_kernels() -> None:
     K.step(rec, step_params(IDEAL_ACTUATOR, None, 1e-3, 1, 1), x, u, u)
 
 
+#: the dynamics spec sim_node sends for its default model (sim.config.dynamics_spec), on the build
+DEFAULT_DYNAMICS: dict[str, Any] = {"kind": "rom", "model_path": None, "plant_modules": [], "compiled": "aot"}
+
+
+def _default_dynamics() -> tuple[dict[str, Any], Any] | None:
+    """(spec, dynamics) of the shipped default model on the ahead-of-time build, or None."""
+    from ..sim.dynamics import load_dynamics
+    try:
+        return DEFAULT_DYNAMICS, load_dynamics(DEFAULT_DYNAMICS)
+    except Exception:             # no default model here, or it does not load: the node's spec decides
+        return None
+
+
+def _same_dynamics(spec: dict[str, Any], early: dict[str, Any]) -> bool:
+    """Whether ``spec`` loads what ``early`` loaded: the same keys and values, the model path
+    resolved (None, "default" and the default model's file are one model)."""
+    from ..rom.model_file import shipped_model_path
+    if set(spec) != set(early) or any(spec[k] != early[k] for k in spec if k != "model_path"):
+        return False
+    return shipped_model_path(spec["model_path"]).resolve() == shipped_model_path(early["model_path"]).resolve()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="hsv_rom_sim stepping process (started by sim_node)")
     ap.add_argument("--stdin", action="store_true", help="read the JSON config from stdin")
@@ -81,6 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                       "numba's JIT starts them (~1.5 s more); `python -m hsv_rom_sim.sim.aot_build` builds "
                       "them once", file=sys.stderr, flush=True)
             warm_kernels()
+    # the shipped default model, built while the node sets itself up (its configuration comes
+    # ~0.6 s later on a 2-core host): taken when the configuration names that model, else unused
+    early = _default_dynamics() if aot else None
     if a.stdin:
         raw = sys.stdin.readline()
     elif a.config:
@@ -95,4 +120,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     ack = Wake(None, a.ack_fd) if a.ack_fd is not None else None
     if aot and cfg.dynamics.get("compiled") is None:
         cfg.dynamics = {**cfg.dynamics, "compiled": "aot"}
-    return run_stepper(cfg, wake, ack)
+    dyn = early[1] if early is not None and _same_dynamics(cfg.dynamics, early[0]) else None
+    return run_stepper(cfg, wake, ack, dyn)

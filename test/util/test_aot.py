@@ -113,3 +113,22 @@ def test_the_stepper_says_once_that_it_starts_on_the_jit_without_a_build(tmp_pat
     assert p.returncode == 0, p.stderr[-2000:]
     lines = [ln for ln in p.stderr.splitlines() if "ahead-of-time" in ln]
     assert len(lines) == 1 and "python -m hsv_rom_sim.sim.aot_build" in lines[0], p.stderr
+
+
+def test_the_stepper_builds_sim_node_s_default_model_early_and_only_takes_it_for_that_model():
+    """While the node sets itself up, a stepper on the build loads the shipped default model
+    (realtime/process.py): it is taken when the node's configuration names that model (its spec
+    from sim.config.dynamics_spec with no parameter given, or the default model's file by path),
+    and not for another model, another plant or any other key."""
+    from hsv_rom_sim.realtime.process import DEFAULT_DYNAMICS, _same_dynamics
+    from hsv_rom_sim.rom.model_file import default_model_path
+    from hsv_rom_sim.sim.config import dynamics_spec, validate_config
+
+    def sent(raw):                               # what the stepper compares: the node's spec on the build
+        return {**dynamics_spec(validate_config(raw)), "compiled": "aot"}
+    assert _same_dynamics(sent({}), DEFAULT_DYNAMICS)
+    assert _same_dynamics(sent({"model_path": str(default_model_path())}), DEFAULT_DYNAMICS)
+    assert not _same_dynamics(sent({"model_path": "paper"}), DEFAULT_DYNAMICS)
+    assert not _same_dynamics(sent({"plant": "reference"}), DEFAULT_DYNAMICS)
+    assert not _same_dynamics({**sent({}), "envelope_box": {}}, DEFAULT_DYNAMICS)
+    assert not _same_dynamics({**sent({}), "compiled": False}, DEFAULT_DYNAMICS)
