@@ -1,10 +1,11 @@
 """Starting the stepping process: ``python -m hsv_rom_sim.realtime`` (no ROS in it).
 
 sim_node starts the process *first thing*, before it imports rclpy or reads its parameters: the
-child imports numpy (and numba) and loads the compiled step from the disk cache while the node
-sets itself up (the two overlap on a multi-core host), then waits for its configuration, one JSON
-line on stdin (:class:`~hsv_rom_sim.realtime.loop.StepperConfig`). EOF before a configuration
-(the node refused its parameters) ends it quietly. The wake and acknowledgement pipes
+child imports numpy and loads the compiled step while the node sets itself up (the two overlap on
+a multi-core host): this host's ahead-of-time build (util/aot.py; numba is not loaded) and, on it,
+the shipped default model, or without a build numba's kernels from its disk cache. Then it waits
+for its configuration, one JSON line on stdin (:class:`~hsv_rom_sim.realtime.loop.StepperConfig`).
+EOF before a configuration (the node refused its parameters) ends it quietly. The wake and acknowledgement pipes
 (realtime/shm.py ``Wake``) are inherited by the child; their descriptors travel as arguments.
 """
 from __future__ import annotations

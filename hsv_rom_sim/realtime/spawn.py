@@ -1,7 +1,7 @@
 """Spawning the stepping process, importing nothing but the standard library.
 
 So that sim_node can start the stepper first thing (``hsv_rom_sim.ros.entry``), before it imports
-numpy or rclpy: the child's imports (numpy, numba, the compiled step) then overlap the node's.
+numpy or rclpy: the child's imports (numpy, the compiled step) then overlap the node's.
 """
 from __future__ import annotations
 

@@ -1,5 +1,8 @@
 """Compiled ROM rates (numba, the ``fast`` extra): the *compiled-rate protocol*.
 
+(The records themselves are built and registered by rom/records.py, which imports no numba; this
+module re-exports them.)
+
 A compiled rate is a **rate record**, a namedtuple of numpy arrays holding a model's data (and its
 work buffers), for whose type :func:`rate_into` has an implementation:
 
