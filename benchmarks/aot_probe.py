@@ -1,11 +1,12 @@
-"""Would kernels compiled ahead of time start the stepper faster, with the same bits? (issue #15)
+"""Kernels compiled ahead of time against numba's JIT: start, bits and step time (issue #15).
 
     python benchmarks/aot_probe.py [--steps 3000] [--starts 5] [--json out.json]
 
-A probe, not a feature: the package does not ship or load such a module. It builds, in a
-temporary directory, an extension module with ``numba.pycc`` (pending deprecation in numba; it
-needs a C compiler) that exports the fixed step (sim/kernels.py's ``_step``) for the shipped
-envelope model's rate record, compiled for this host's CPU as the JIT is. Then, in one run:
+The stripped-down form of what sim/aot_build.py builds for the stepping process (util/aot.py),
+measured on its own: an extension module built with ``numba.pycc`` (pending deprecation in numba;
+it needs a C compiler) in a temporary directory, exporting only the fixed step (sim/kernels.py's
+``_step``) for the shipped envelope model's rate record, compiled for this host's CPU as the JIT
+is (the package's own build is not touched). Then, in one run:
 
 - ``aot_build_s``: the build (numba's compile and the C compiler);
 - ``aot_import_s``: a new process importing numpy and then the module (median of ``--starts``),
