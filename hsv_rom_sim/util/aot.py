@@ -15,8 +15,9 @@ extension module ahead of time; importing that takes about a millisecond and loa
 - **Same bits**: the same functions, the same LLVM and the same CPU (``target_cpu = "host"``, as
   numba's JIT compiles), so a step equals the JIT's bit for bit (a test; benchmarks/aot_probe.py),
   and the lockstep tests compare the stepper's runs with offline ones on the JIT.
-- **Where**: ``<cache>/hsv_rom_sim/aot/<package>-numba<version>-<kernel hash>-<cpu>/`` (util/jit.py's
-  cache root and kernel sources, plus this host's CPU model and flags: a home directory shared by
+- **Where**: ``<cache>/hsv_rom_sim/aot/<package>-numba<version>-numpy<version>-<kernel hash>-<cpu>/``
+  (util/jit.py's cache root and kernel sources, numpy's version, whose C interface the module is
+  built against, and this host's CPU model and flags: a home directory shared by
   several machines never loads another CPU's build). It is the package's own build output in its
   own cache, keyed by the kernels' sources, as numba's cache is; a model file never brings code.
 - **Who builds**: ``python -m hsv_rom_sim.sim.aot_build`` (``make setup`` runs it, once per
@@ -61,7 +62,8 @@ def _cpu_key() -> str:
 
 @functools.lru_cache(maxsize=1)
 def aot_dir() -> Path:
-    """``<cache>/hsv_rom_sim/aot/<package>-numba<version>-<kernel hash>-<cpu>`` (no numba import)."""
+    """``<cache>/hsv_rom_sim/aot/<package>-numba<version>-numpy<version>-<kernel hash>-<cpu>`` (no
+    numba import)."""
     from importlib.metadata import PackageNotFoundError, version
 
     from .jit import kernel_sources
@@ -75,7 +77,8 @@ def aot_dir() -> Path:
         h.update(p.name.encode() + b"\0" + p.read_bytes())
     root = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or \
         os.path.join(os.path.expanduser("~"), ".cache")
-    key = f"{package_version()}-numba{nb}-{h.hexdigest()[:16]}-{_cpu_key()}"
+    # numpy's version too: the module is built against numpy's C interface
+    key = f"{package_version()}-numba{nb}-numpy{np.__version__}-{h.hexdigest()[:16]}-{_cpu_key()}"
     return Path(root) / "hsv_rom_sim" / "aot" / key
 
 
@@ -137,5 +140,5 @@ def _load(path: str) -> AotKernels | None:
         mod = importlib.util.module_from_spec(spec)
         loader.exec_module(mod)
         return AotKernels(mod)
-    except (ImportError, OSError, AttributeError):
+    except Exception:             # any failure to load (another numpy's interface...): numba's JIT serves
         return None
