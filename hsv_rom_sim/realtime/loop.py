@@ -81,7 +81,8 @@ class Stepper:
         act = FinActuator(**cfg.actuator) if cfg.actuator else FinActuator()
         from ..sim.air import AirSource, air_spec_from_config, reference_of
         spec = air_spec_from_config(**cfg.air)
-        air = None if spec.still else AirSource(spec, reference_of(dyn), cfg.dt)
+        air = None if spec.still else AirSource(spec, reference_of(dyn), cfg.dt,
+                                                kernels=getattr(dyn, "kernels", None))
         self.sim = FixedStepSim(dyn, cfg.dt, self.x0, self.fins0, act, self.env, air)
         self.StepStatus = StepStatus
         self.status_of = {int(StepStatus.HELD): S.Status.HELD,

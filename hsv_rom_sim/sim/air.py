@@ -125,6 +125,8 @@ class AirSource:
     reference: AirReference
     dt: float
     seeds: np.ndarray | None = None
+    #: the ahead-of-time build whose Dryden block the turbulence runs (util/aot.py), or None: numba's
+    kernels: Any = None
     k: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
@@ -143,7 +145,8 @@ class AirSource:
     def restart(self) -> None:
         """Back to step 0: the same air again."""
         self.k = 0
-        self._turb = None if self._filter is None else Turbulence(self._filter, self.seeds)  # type: ignore[arg-type]
+        self._turb = None if self._filter is None else \
+            Turbulence(self._filter, self.seeds, kernels=self.kernels)  # type: ignore[arg-type]
 
     def block(self, K: int) -> np.ndarray:
         """The air (N, K, 9) of the next K steps (row k held over step self.k + k)."""

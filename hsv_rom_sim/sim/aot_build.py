@@ -7,7 +7,8 @@ host's CPU as numba's JIT does, the Python functions of the fixed step (sim/kern
 and of the single-point rate (rom/kernels.py's ``_rate_point``) for each record type the
 stepping process meets (rom/records.py's PolyRate, the paper form; rom/envelope/records.py's
 EnvRate, the envelope form), as the entries ``step_r<n>`` and ``rate_r<n>`` (n: the record's field
-count, as the compiled code tells record types apart). ``make setup`` runs it; ~30 s, once per
+count, as the compiled code tells record types apart), and the Dryden block (``dryden``, a
+turbulent run's gusts). ``make setup`` runs it; ~30 s, once per
 installation, package version and CPU.
 """
 from __future__ import annotations
@@ -69,6 +70,8 @@ def build_aot(out: Path | None = None, quiet: bool = False) -> Path:
             step_sig = types.UniTuple(types.int64, 2)(r, pt, arr, arr, arr, arr, arr, arr, types.int8[::1])
             cc.export(f"step_r{n}", step_sig)(SK._step.py_func)
             cc.export(f"rate_r{n}", arr(r, arr, arr))(RK._rate_point.py_func)
+        a2, a3 = types.float64[:, ::1], types.float64[:, :, ::1]
+        cc.export("dryden", types.void(a2, a2, a2, a2, a3, a3, a2))(SK._dryden.py_func)
         cc.compile()
         built = next(Path(tmp).glob(f"{MODULE_NAME}*"))
         part = target.with_name(f"{target.name}.{os.getpid()}.part")

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -261,7 +261,7 @@ class Turbulence:
     """
 
     def __init__(self, filt: DrydenFilter, seeds: Sequence[int] | np.ndarray,
-                 compiled: bool | None = None) -> None:
+                 compiled: bool | None = None, kernels: Any = None) -> None:
         self.f = filt
         self.seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
         if np.any(self.seeds < 0):
@@ -273,8 +273,13 @@ class Turbulence:
         self.x = np.zeros((self.n, 8))
         _dryden_numpy(np.zeros((8, 8)), S, filt.C, np.zeros((self.n, 8)), z[:, None, :], None, self.x)
         self.steps = 0
-        from ..util.jit import jit_available
-        self.compiled = jit_available() if compiled is None else bool(compiled)
+        #: an ahead-of-time build with ``dryden_block`` (util/aot.py: the same bits, no numba), or None
+        self.kernels = kernels if kernels is not None and hasattr(kernels, "dryden_block") else None
+        if self.kernels is not None:
+            self.compiled = True
+        else:
+            from ..util.jit import jit_available
+            self.compiled = jit_available() if compiled is None else bool(compiled)
 
     def _normals(self, k: int) -> np.ndarray:
         """(N, k, 8) standard normals, row i from run i's generator."""
@@ -287,7 +292,9 @@ class Turbulence:
         y = np.empty((self.n, k, 6))
         w = self._normals(k)
         xn = np.empty_like(self.x)
-        if self.compiled:
+        if self.kernels is not None:
+            self.kernels.dryden_block(self.f.Phi, self.f.G, self.f.C, self.x, w, y, xn)
+        elif self.compiled:
             from .kernels import dryden_block
             dryden_block(self.f.Phi, self.f.G, self.f.C, self.x, w, y, xn)
         else:

@@ -10,8 +10,10 @@ extension module ahead of time; importing that takes about a millisecond and loa
   EnvRate, the envelope form), named by the record's field count n (as compiled code tells record
   types apart): ``step_r<n>(rt, pt, x, fins, cmd, xn, new, fr, st) -> (code, outside count)``,
   sim/kernels.py's fixed step, and ``rate_r<n>(rt, x, u) -> x_dot``, rom/kernels.py's single-point
-  rate. :class:`AotKernels` calls them as sim/kernels.step and rom/kernels.rate_point are called
-  (FixedStepSim and the models do, when the dynamics were loaded with ``compiled: "aot"``).
+  rate; and ``dryden``, sim/kernels.py's Dryden block (a turbulent run's gusts). :class:`AotKernels`
+  calls them as sim/kernels.step, rom/kernels.rate_point and sim/kernels.dryden_block are called
+  (FixedStepSim, the models and the turbulence do, when the dynamics were loaded with
+  ``compiled: "aot"``).
 - **Same bits**: the same functions, the same LLVM and the same CPU (``target_cpu = "host"``, as
   numba's JIT compiles), so a step equals the JIT's bit for bit (a test; benchmarks/aot_probe.py),
   and the lockstep tests compare the stepper's runs with offline ones on the JIT.
@@ -110,10 +112,19 @@ class AotKernels:
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, int]:
         """sim/kernels.step: (x', fins', fin_rate, code, envelope status (d,) int8, outside count)."""
         rt = rec if type(rec) is tuple else tuple(rec)
+        c = np.ascontiguousarray           # the entries take C-contiguous float64 (no copy when so)
+        x, fins, cmd = c(x, dtype=float), c(fins, dtype=float), c(cmd, dtype=float)
         xn, new, fr = np.empty(x.shape[0]), np.empty(fins.shape[0]), np.empty(fins.shape[0])
         st = np.empty(p[8].shape[0], dtype=np.int8)          # p[8]: eidx (sim/records.StepParams)
         code, nout = self._step[len(rt)](rt, p, x, fins, cmd, xn, new, fr, st)
         return xn, new, fr, code, st, nout
+
+    def dryden_block(self, Phi: np.ndarray, G: np.ndarray, C: np.ndarray, x0: np.ndarray, w: np.ndarray,
+                     y: np.ndarray, xn: np.ndarray) -> None:
+        """sim/kernels.dryden_block: the Dryden filters' recursion (sim/turbulence.py)."""
+        c = np.ascontiguousarray
+        self.module.dryden(c(Phi, dtype=float), c(G, dtype=float), c(C, dtype=float), c(x0, dtype=float),
+                           c(w, dtype=float), y, xn)
 
     def rate_point(self, rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """rom/kernels.rate_point: x_dot (n,) at one point."""

@@ -17,18 +17,23 @@ from hsv_rom_sim.util.jit import jit_available
 
 pytestmark = pytest.mark.skipif(not jit_available(), reason="numba not installed (the 'fast' extra)")
 
-#: flies 2,000 steps (1-deg sines on the four fins, the envelope guard on) in a new process with
-#: the dynamics loaded compiled=argv[2]; prints whether numba was loaded and the kernels' class
+#: flies 2,000 steps (1-deg sines on the four fins, the envelope guard on; Dryden turbulence of
+#: argv[4] or none) in a new process with the dynamics loaded compiled=argv[2]; prints whether numba
+#: was loaded and the kernels' class
 FLY = """
 import json, sys
 import numpy as np
 from hsv_rom_sim.sim.dynamics import load_dynamics
 from hsv_rom_sim.sim.envelope import make_envelope
 from hsv_rom_sim.sim.integrators import FixedStepSim
-model, compiled, out = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+from hsv_rom_sim.sim.air import AirSource, air_spec_from_config, reference_of
+model, compiled, out, turb = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3], sys.argv[4]
 d = load_dynamics({"kind": "rom", "model_path": model, "compiled": compiled})
 x0, u0 = d.trim
-sim = FixedStepSim(d, 1e-3, x0, u0, envelope=make_envelope(d, d.state_names, d.input_names, "warn", [], 0.0))
+air = None if turb == "none" else AirSource(air_spec_from_config(turb, seed=7), reference_of(d), 1e-3,
+                                            kernels=d.kernels)
+sim = FixedStepSim(d, 1e-3, x0, u0, envelope=make_envelope(d, d.state_names, d.input_names, "warn", [], 0.0),
+                   air=air)
 X = []
 for k in range(2000):
     sim.step(u0 + np.deg2rad(1.0) * np.sin(k * 1e-3 * np.array([3.0, 5.0, 7.0, 11.0])))
@@ -50,20 +55,22 @@ def built(tmp_path_factory) -> Path:
     return build_aot(quiet=True)
 
 
-def _fly(model: str, compiled: object, out: Path) -> tuple[dict, np.ndarray]:
-    p = subprocess.run([sys.executable, "-c", FLY, model, json.dumps(compiled), str(out)], check=True,
+def _fly(model: str, compiled: object, out: Path, turbulence: str = "none") -> tuple[dict, np.ndarray]:
+    p = subprocess.run([sys.executable, "-c", FLY, model, json.dumps(compiled), str(out), turbulence], check=True,
                        capture_output=True, text=True, timeout=300)
     return json.loads(p.stdout.strip().splitlines()[-1]), np.load(out)
 
 
-@pytest.mark.parametrize("model", ["envelope", "paper"])
-def test_the_built_step_and_rate_equal_the_jit_bit_for_bit_without_loading_numba(model, built, tmp_path):
+@pytest.mark.parametrize("model, turbulence", [("envelope", "none"), ("paper", "none"), ("envelope", "severe")])
+def test_the_built_step_and_rate_equal_the_jit_bit_for_bit_without_loading_numba(model, turbulence, built,
+                                                                                tmp_path):
     """Both shipped models' records through the build (compiled: "aot") and through numba's JIT
-    (compiled: None), each in a process of its own: every state, state rate and envelope count of
+    (compiled: None), each in a process of its own, and the envelope model in severe turbulence
+    (the Dryden block through the build too): every state, state rate and envelope count of
     2,000 steps equal in every bit; the build's process never imports numba."""
-    info, X = _fly(model, "aot", tmp_path / "aot.npy")
+    info, X = _fly(model, "aot", tmp_path / "aot.npy", turbulence)
     assert info == {"numba": False, "kernels": "AotKernels"}
-    info_jit, Xj = _fly(model, None, tmp_path / "jit.npy")
+    info_jit, Xj = _fly(model, None, tmp_path / "jit.npy", turbulence)
     assert info_jit == {"numba": True, "kernels": "NoneType"}
     assert X.shape == Xj.shape == (2000, 2 * 16 + 1)
     np.testing.assert_array_equal(X, Xj)
