@@ -31,8 +31,7 @@ from typing import Any, Callable, Iterable, Literal, Sequence
 import numpy as np
 
 from ..plants.base import SampleBox
-from ..util.aot import load_aot
-from ..util.jit import jit_available
+from ..util.aot import compiled_choice
 from .basis import BasisKind, EvaluatorMode, PolynomialBasis, TermEvaluator, as_basis_kind, as_evaluator_mode, \
     to_monomial
 
@@ -437,8 +436,8 @@ class RomModel:
         #: the ahead-of-time build the compiled calls go through (util/aot.py), or None: numba's
         self.kernels: Any = None
         want = getattr(self, "_want_compiled", None)
-        aot = load_aot() if form == "1step" and want == "aot" else None
-        if form == "1step" and (aot is not None or (jit_available() if want in (None, "aot") else bool(want))):
+        use, aot = compiled_choice(want) if form == "1step" else (False, None)
+        if use:
             # one compiled call instead of ~8 numpy calls (rom/kernels.py); same monomial form
             from .records import poly_rate
             rec = poly_rate(self.poly_index, center, inv_hw, mbasis.exponents[mono_terms], mono_coef)

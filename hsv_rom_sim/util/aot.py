@@ -32,7 +32,6 @@ import functools
 import hashlib
 import importlib.machinery
 import importlib.util
-import os
 import platform
 from pathlib import Path
 from types import ModuleType
@@ -40,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["AotKernels", "aot_dir", "aot_path", "load_aot", "MODULE_NAME"]
+__all__ = ["AotKernels", "aot_dir", "aot_path", "compiled_choice", "load_aot", "MODULE_NAME"]
 
 #: the built extension module's name
 MODULE_NAME = "hsv_rom_sim_aot"
@@ -68,20 +67,14 @@ def aot_dir() -> Path:
     numba import)."""
     from importlib.metadata import PackageNotFoundError, version
 
-    from .jit import kernel_sources
+    from .jit import cache_root, kernel_hash
     from .version import package_version
     try:
         nb = version("numba")
     except PackageNotFoundError:
         nb = "none"
-    h = hashlib.sha256()
-    for p in kernel_sources():
-        h.update(p.name.encode() + b"\0" + p.read_bytes())
-    root = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or \
-        os.path.join(os.path.expanduser("~"), ".cache")
     # numpy's version too: the module is built against numpy's C interface
-    key = f"{package_version()}-numba{nb}-numpy{np.__version__}-{h.hexdigest()[:16]}-{_cpu_key()}"
-    return Path(root) / "hsv_rom_sim" / "aot" / key
+    return cache_root() / "aot" / f"{package_version()}-numba{nb}-numpy{np.__version__}-{kernel_hash()}-{_cpu_key()}"
 
 
 def aot_path() -> Path:
@@ -130,6 +123,19 @@ class AotKernels:
         """rom/kernels.rate_point: x_dot (n,) at one point."""
         rt = rec if type(rec) is tuple else tuple(rec)
         return self._rate[len(rt)](rt, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float))
+
+
+def compiled_choice(want: bool | str | None) -> tuple[bool, AotKernels | None]:
+    """A model's ``compiled`` setting -> (build the compiled record?, the build to step it or None):
+    True / False as given, None when numba is there, "aot" through this host's build when there is
+    one (numba is then not loaded), else as None."""
+    aot = load_aot() if want == "aot" else None
+    if aot is not None:
+        return True, aot
+    if want in (None, "aot"):
+        from .jit import jit_available
+        return jit_available(), None
+    return bool(want), None
 
 
 def load_aot(path: Path | None = None) -> AotKernels | None:

@@ -19,7 +19,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["jit_available", "kernel_cache_dir", "kernel_cache", "kernel_sources", "cache_is_warm"]
+__all__ = ["jit_available", "kernel_cache_dir", "kernel_cache", "kernel_sources", "kernel_hash", "cache_root",
+           "cache_is_warm"]
 
 _PKG = Path(__file__).resolve().parent.parent
 
@@ -41,21 +42,29 @@ def kernel_sources() -> list[Path]:
     return sorted([*_PKG.glob("**/kernels.py"), *_PKG.glob("**/records.py")])
 
 
-@lru_cache(maxsize=1)
-def kernel_cache_dir() -> Path:
-    """``<cache>/hsv_rom_sim/numba/<package version>-<numba version>-<hash of the kernels>``.
-
-    ``<cache>`` is NUMBA_CACHE_DIR when set, else $XDG_CACHE_HOME, else ~/.cache.
-    """
-    import numba
-    from .version import package_version
+def kernel_hash() -> str:
+    """16 hex digits of a hash over :func:`kernel_sources` (names and contents)."""
     h = hashlib.sha256()
     for p in kernel_sources():
         h.update(p.name.encode() + b"\0" + p.read_bytes())
-    key = f"{package_version()}-numba{numba.__version__}-{h.hexdigest()[:16]}"
+    return h.hexdigest()[:16]
+
+
+def cache_root() -> Path:
+    """``<cache>/hsv_rom_sim``: ``<cache>`` is NUMBA_CACHE_DIR when set, else $XDG_CACHE_HOME, else
+    ~/.cache (numba's kernels and the ahead-of-time build, util/aot.py, live under it)."""
     root = os.environ.get("NUMBA_CACHE_DIR") or os.environ.get("XDG_CACHE_HOME") or \
         os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(root) / "hsv_rom_sim" / "numba" / key
+    return Path(root) / "hsv_rom_sim"
+
+
+@lru_cache(maxsize=1)
+def kernel_cache_dir() -> Path:
+    """``<cache>/hsv_rom_sim/numba/<package version>-<numba version>-<hash of the kernels>``
+    (:func:`cache_root`, :func:`kernel_hash`)."""
+    import numba
+    from .version import package_version
+    return cache_root() / "numba" / f"{package_version()}-numba{numba.__version__}-{kernel_hash()}"
 
 
 @contextlib.contextmanager

@@ -22,8 +22,7 @@ import numpy as np
 
 from ...plants.base import SampleBox
 from ...plants.flow import FlowPhysics, VehicleDispersion, physics_from_spec
-from ...util.aot import load_aot
-from ...util.jit import jit_available
+from ...util.aot import compiled_choice
 from .config import ResolvedEnvelope
 from .fit import features, legendre_to_monomial
 
@@ -109,10 +108,10 @@ class EnvelopeModel:
         self.compiled: Any = None
         self.rate = self._rate_numpy
         want = self._want_compiled
-        aot = load_aot() if want == "aot" else None       # built ahead of time: no numba loaded
         self.kernels: Any = None
-        if self.physics.kind == "rigid_body_modal" and len(self.classes) == 2 and \
-                (aot is not None or (jit_available() if want in (None, "aot") else bool(want))):
+        fits = self.physics.kind == "rigid_body_modal" and len(self.classes) == 2
+        use, aot = compiled_choice(want) if fits else (False, None)   # aot: no numba loaded
+        if use:
             from .records import env_rate
             from ...plants.ic3x.atmosphere import _LAYERS
             from ...plants.ic3x.rigid import FIN_MIX
