@@ -92,7 +92,9 @@ class AutopilotNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         cfg = self.cfg
         from ..sim.dynamics import load_dynamics
-        dyn = load_dynamics({"kind": "rom", "model_path": cfg.model_path or None})
+        # "aot": linearised through the ahead-of-time build where there is one (util/aot.py: no
+        # numba to load, ~1.5 s less start-up; the same bits as numba's JIT), else the JIT
+        dyn = load_dynamics({"kind": "rom", "model_path": cfg.model_path or None, "compiled": "aot"})
         x_trim, u_trim = (np.asarray(a, dtype=float) for a in dyn.trim)
         self.gains = gains_for(dyn, cfg.design)
         ridx = [list(dyn.state_names).index(s) for s in RIGID_STATE_NAMES]

@@ -7,8 +7,9 @@ host's CPU as numba's JIT does, the Python functions of the fixed step (sim/kern
 and of the single-point rate (rom/kernels.py's ``_rate_point``) for each record type the
 stepping process meets (rom/records.py's PolyRate, the paper form; rom/envelope/records.py's
 EnvRate, the envelope form), as the entries ``step_r<n>`` and ``rate_r<n>`` (n: the record's field
-count, as the compiled code tells record types apart), and the Dryden block (``dryden``, a
-turbulent run's gusts). ``make setup`` runs it; ~30 s, once per
+count, as the compiled code tells record types apart), the envelope form's batch of rates
+(``rates_r<n>``, rom/envelope/kernels.py's ``_env_rates_rows``: autopilot_node linearises the
+model through it) and the Dryden block (``dryden``, a turbulent run's gusts). ``make setup`` runs it; ~30 s, once per
 installation, package version and CPU.
 """
 from __future__ import annotations
@@ -43,6 +44,12 @@ def _examples() -> list[tuple]:
     return [tuple(poly), tuple(env)]
 
 
+def _batch_examples() -> list[tuple]:
+    """The record types whose batched rate is compiled (the envelope form's; the paper form's
+    batch is numpy, rom/svd_rom.py)."""
+    return _examples()[1:]
+
+
 def build_aot(out: Path | None = None, quiet: bool = False) -> Path:
     """Build the module into ``out`` (default: util/aot.py's :func:`aot_path`); returns its path.
     Written through a temporary directory and a rename: two builds at once are safe."""
@@ -51,7 +58,7 @@ def build_aot(out: Path | None = None, quiet: bool = False) -> Path:
         warnings.simplefilter("ignore")                 # pycc's pending-deprecation warning
         from numba.pycc import CC
     from ..rom import kernels as RK
-    from ..rom.envelope import kernels as _EK  # noqa: F401  (EnvRate's rate_into and flow_into)
+    from ..rom.envelope import kernels as EK       # EnvRate's rate_into, flow_into, batch
     from . import kernels as SK
     from .actuator import IDEAL_ACTUATOR
     from .integrators import step_params
@@ -71,6 +78,8 @@ def build_aot(out: Path | None = None, quiet: bool = False) -> Path:
             cc.export(f"step_r{n}", step_sig)(SK._step.py_func)
             cc.export(f"rate_r{n}", arr(r, arr, arr))(RK._rate_point.py_func)
         a2, a3 = types.float64[:, ::1], types.float64[:, :, ::1]
+        for rt in _batch_examples():
+            cc.export(f"rates_r{len(rt)}", types.void(typeof(rt), a2, a2, a2, a2, a2))(EK._env_rates_rows.py_func)
         cc.export("dryden", types.void(a2, a2, a2, a2, a3, a3, a2))(SK._dryden.py_func)
         cc.compile()
         built = next(Path(tmp).glob(f"{MODULE_NAME}*"))

@@ -92,14 +92,20 @@ class AotKernels:
         #: record field count (how the compiled entries tell record types apart) -> entry
         self._step: dict[int, Any] = {}
         self._rate: dict[int, Any] = {}
+        self._rates: dict[int, Any] = {}
+        table = {"step": self._step, "rate": self._rate, "rates": self._rates}
         for name in dir(module):
             kind, _, n = name.partition("_r")
-            if kind in ("step", "rate") and n.isdigit():
-                (self._step if kind == "step" else self._rate)[int(n)] = getattr(module, name)
+            if kind in table and n.isdigit():
+                table[kind][int(n)] = getattr(module, name)
 
     def supports(self, rec: Any) -> bool:
         """Whether the build has entries for ``rec``'s record type."""
         return len(rec) in self._step
+
+    def supports_batch(self, rec: Any) -> bool:
+        """Whether the build has a batch of rates for ``rec``'s record type (the envelope form)."""
+        return len(rec) in self._rates
 
     def step(self, rec: Any, p: tuple, x: np.ndarray, fins: np.ndarray, cmd: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, int]:
@@ -123,6 +129,16 @@ class AotKernels:
         """rom/kernels.rate_point: x_dot (n,) at one point."""
         rt = rec if type(rec) is tuple else tuple(rec)
         return self._rate[len(rt)](rt, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float))
+
+
+    def rates_batch(self, rec: Any, X: np.ndarray, U: np.ndarray, A: np.ndarray, V: np.ndarray
+                    ) -> np.ndarray:
+        """rom/envelope/kernels.rates_batch on one thread, its arrays as rom/envelope/records.py's
+        ``batch_args`` makes them: x_dot (N, n), each row the same bits as :meth:`rate_point`."""
+        rt = rec if type(rec) is tuple else tuple(rec)
+        out = np.empty(X.shape)
+        self._rates[len(rt)](rt, X, U, A, V, out)
+        return out
 
 
 def compiled_choice(want: bool | str | None) -> tuple[bool, AotKernels | None]:

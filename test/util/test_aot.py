@@ -77,6 +77,48 @@ def test_the_built_step_and_rate_equal_the_jit_bit_for_bit_without_loading_numba
     assert np.ptp(X[:, 10]) > 1e-4                  # theta moved: the fins did something
 
 
+#: the envelope model's batch of rates (still air; a gust per row and a dispersed vehicle per row)
+#: and autopilot_node's gains from its linearisation, loaded compiled=argv[1]
+BATCH = """
+import json, sys
+import numpy as np
+from hsv_rom_sim.control.autopilot import gains_for
+from hsv_rom_sim.plants.flow import VehicleDispersion
+from hsv_rom_sim.sim.dynamics import load_dynamics
+d = load_dynamics({"kind": "rom", "model_path": "envelope", "compiled": json.loads(sys.argv[1])})
+x0, u0 = (np.asarray(a) for a in d.trim)
+rng = np.random.default_rng(3)
+X = x0 + 1e-2 * rng.standard_normal((300, 16)) * (1.0 + np.abs(x0))
+U = u0 + np.deg2rad(2.0) * rng.standard_normal((300, 4))
+air = np.zeros((300, 9)); air[:, :3] = rng.standard_normal((300, 3))
+veh = VehicleDispersion(mass_scale=1.0 + 0.02 * rng.standard_normal(300),
+                        cg_offset_m=0.01 * rng.standard_normal((300, 3)))
+g = gains_for(d).table()
+np.savez(sys.argv[2], still=d.rates(X, U), gust=d.rates(X, U, air=air), vehicle=d.rates(X, U, vehicle=veh),
+         gains=np.array(list(g.values())))
+print(json.dumps({"numba": "numba" in sys.modules}))
+"""
+
+
+def test_the_built_batch_of_rates_and_the_autopilot_gains_equal_the_jit_bit_for_bit(built, tmp_path):
+    """The envelope model's batch of rates through the build (what autopilot_node linearises on,
+    so that it starts without numba) equals numba's parallel batch in every bit, in still air,
+    with a gust per row and with a dispersed vehicle per row; so do the gains designed on it."""
+    out = {}
+    for mode in ("aot", None):
+        f = tmp_path / f"{mode}.npz"
+        p = subprocess.run([sys.executable, "-c", BATCH, json.dumps(mode), str(f)], check=True,
+                           capture_output=True, text=True, timeout=300)
+        out[mode] = (json.loads(p.stdout.strip().splitlines()[-1])["numba"], dict(np.load(f)))
+    assert out["aot"][0] is False and out[None][0] is True
+    a, j = out["aot"][1], out[None][1]
+    assert a.keys() == j.keys() == {"still", "gust", "vehicle", "gains"}
+    for k in a:
+        np.testing.assert_array_equal(a[k], j[k], err_msg=k)
+    assert a["still"].shape == (300, 16) and np.all(np.isfinite(a["still"]))
+    assert np.abs(a["gust"] - a["still"]).max() > 0 and np.abs(a["vehicle"] - a["still"]).max() > 0
+
+
 def test_the_build_is_keyed_by_the_kernel_sources_and_the_cpu(monkeypatch, tmp_path):
     """Another kernel source (or another CPU) is another directory: a stale or foreign build is
     never loaded."""

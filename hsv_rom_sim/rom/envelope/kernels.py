@@ -43,8 +43,8 @@ from numba import njit, prange
 from numba.extending import overload
 
 from ...util.jit import kernel_cache
-from ..kernels import flow_into, rate_into
-from .records import VEHICLE_WIDTH, EnvRate, env_rate, vehicle_rows, with_air
+from ..kernels import as_record, flow_into, rate_into
+from .records import VEHICLE_WIDTH, EnvRate, batch_args, env_rate, vehicle_rows, with_air
 
 __all__ = ["EnvRate", "env_rate", "rate_point", "rates_batch", "with_air", "vehicle_rows", "VEHICLE_WIDTH"]
 
@@ -130,6 +130,18 @@ with kernel_cache():
             for i in range(c * N // nch, (c + 1) * N // nch):
                 _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
                               out[i], feat, z, cl)
+
+    @njit(cache=True)
+    def _env_rates_rows(rt, X, U, A, V, out):  # pragma: no cover - compiled
+        # _env_rates_batch on one thread, the record as the plain tuple (rom/kernels.record_args):
+        # the ahead-of-time build's batch entry (sim/aot_build.py), the same bits row by row
+        rec = as_record(rt)
+        feat = np.empty(rec.feat.size)
+        z = np.empty(rec.z.size)
+        cl = np.empty(rec.cl.size)
+        for i in range(X.shape[0]):
+            _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
+                          out[i], feat, z, cl)
 
     @njit(cache=True, inline="always")
     def _env_rate_buf(rec, x, u, air, veh, out, feat, z, cl):  # pragma: no cover - compiled
@@ -300,14 +312,7 @@ def rates_batch(rec: Any, X: np.ndarray, U: np.ndarray, air: np.ndarray | None =
     """x_dot (N, 16) at states X (N, 16), fins U (N, 4), air (N, 9) or (9,) (None: still) and
     packed vehicles (N, 23) or (1, 23) (:func:`vehicle_rows`; None: nominal), row by row in one
     compiled call: each row the same bits as :func:`rate_point` at that row."""
-    X = np.ascontiguousarray(X, dtype=float)
-    U = np.ascontiguousarray(U, dtype=float)
-    A = np.zeros((1, 9)) if air is None else np.ascontiguousarray(np.atleast_2d(air), dtype=float)
-    if A.shape[0] not in (1, X.shape[0]) or A.shape[1] != 9:
-        raise ValueError(f"air: expected (9,) or ({X.shape[0]}, 9), got {A.shape}")
-    V = np.zeros((1, 0)) if vehicle is None else np.ascontiguousarray(vehicle, dtype=float)
-    if V.ndim != 2 or V.shape[0] not in (1, X.shape[0]) or V.shape[1] not in (0, VEHICLE_WIDTH):
-        raise ValueError(f"vehicle: expected packed rows ({X.shape[0]} or 1, {VEHICLE_WIDTH}), got {V.shape}")
+    X, U, A, V = batch_args(X, U, air, vehicle)
     out = np.empty(X.shape)
     _env_rates_batch(rec, X, U, A, V, out, max(1, min(X.shape[0], 4 * numba.get_num_threads())))
     return out

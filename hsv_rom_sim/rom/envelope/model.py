@@ -179,10 +179,12 @@ class EnvelopeModel:
               vehicle: VehicleDispersion | None = None, chunk: int = 4096) -> np.ndarray:
         """State rates (N, n) for X (N, n), U (N, m); optional air (N, 9) and dispersion
         (plants/flow.py; one vehicle or one per row). Compiled (kernels.rates_batch: row by row,
-        each row the same bits as :meth:`rate` there) for real inputs, else :meth:`rates_numpy`."""
+        each row the same bits as :meth:`rate` there; a model stepping through the ahead-of-time
+        build, ``compiled: "aot"``, the build's batch on one thread: the same bits, no numba) for
+        real inputs, else :meth:`rates_numpy`."""
         if (self.compiled is not None and not np.iscomplexobj(X)
                 and not np.iscomplexobj(U) and (air is None or not np.iscomplexobj(air))):
-            from .kernels import rates_batch, vehicle_rows
+            from .records import batch_args, vehicle_rows
             X2, U2 = np.atleast_2d(X), np.atleast_2d(U)
             n, m = self.n_states, self.n_inputs
             if X2.ndim != 2 or X2.shape[1] != n or U2.shape != (X2.shape[0], m):
@@ -190,6 +192,9 @@ class EnvelopeModel:
             V = None if vehicle is None else vehicle_rows(vehicle, len(self.physics.load_names))
             if V is not None and V.shape[0] not in (1, X2.shape[0]):
                 raise ValueError(f"vehicle: {V.shape[0]} runs for {X2.shape[0]} rows")
+            if self.kernels is not None and self.kernels.supports_batch(self.compiled):
+                return self.kernels.rates_batch(self.compiled, *batch_args(X2, U2, air, V))
+            from .kernels import rates_batch
             return rates_batch(self.compiled, X2, U2, air, V)
         return self.rates_numpy(X, U, air, vehicle, chunk)
 

@@ -11,7 +11,7 @@ import numpy as np
 from ...plants.ic3x.rigid import FLOW_NAMES
 from ..records import monomial_runs, register_flow_names, register_record
 
-__all__ = ["EnvRate", "env_rate", "with_air", "vehicle_rows", "VEHICLE_WIDTH"]
+__all__ = ["EnvRate", "env_rate", "with_air", "vehicle_rows", "batch_args", "VEHICLE_WIDTH"]
 
 #: The width of a packed vehicle row (:func:`vehicle_rows`).
 VEHICLE_WIDTH = 23
@@ -69,6 +69,22 @@ def vehicle_rows(vehicle: Any, n_loads: int = 8) -> np.ndarray:
                              f"got {a.shape[-1]}")
         out[:, 7 + 8 * j:15 + 8 * j] = a if a.size else nominal
     return out
+
+
+def batch_args(X: np.ndarray, U: np.ndarray, air: np.ndarray | None = None,
+               vehicle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays a compiled batch of rates takes (rom/envelope/kernels.py's ``rates_batch``, the
+    ahead-of-time build's ``rates_r<n>``): X (N, 16), U (N, 4), air (N or 1, 9) and packed
+    vehicles (N or 1, 23) or (1, 0), C-contiguous float64; checked (the error names the field)."""
+    X = np.ascontiguousarray(X, dtype=float)
+    U = np.ascontiguousarray(U, dtype=float)
+    A = np.zeros((1, 9)) if air is None else np.ascontiguousarray(np.atleast_2d(air), dtype=float)
+    if A.shape[0] not in (1, X.shape[0]) or A.shape[1] != 9:
+        raise ValueError(f"air: expected (9,) or ({X.shape[0]}, 9), got {A.shape}")
+    V = np.zeros((1, 0)) if vehicle is None else np.ascontiguousarray(vehicle, dtype=float)
+    if V.ndim != 2 or V.shape[0] not in (1, X.shape[0]) or V.shape[1] not in (0, VEHICLE_WIDTH):
+        raise ValueError(f"vehicle: expected packed rows ({X.shape[0]} or 1, {VEHICLE_WIDTH}), got {V.shape}")
+    return X, U, A, V
 
 
 def with_air(rec: Any) -> Any:
