@@ -258,33 +258,48 @@ def test_the_warning_was_logged_once(node):
 def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s, how):
     """SIGINT to the node, SIGINT to its process group (a terminal's Ctrl-C), SIGTERM to the
     node and to its group (a service manager stopping it: the stepping process gets it too), at
-    0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run). A
-    running node (4 s after launch) is gone within 3 s of the signal (0.53-0.68 s here), one
+    0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run), the
+    two launched together. A running node (4 s after launch) is gone within 3 s of the signal (0.53-0.68 s here), one
     still starting within 5 s (0.24-1.7 s here: it waits for the imports under way, then ends
     a stepper still loading with SIGTERM). Before: a group SIGTERM took 5.2 s (the node waited
     out its EXIT request to a stepper the signal had ended) and a signal during start-up up to
     3.6 s (the node waited for the stepper to finish loading, to dismiss or stop it)."""
     import sys
+    import threading
     script = os.path.join(os.path.dirname(sys.executable), "sim_node")
-    for exe in ([sys.executable, "-m", "hsv_rom_sim.ros.sim_node"], [script]):
-        if not os.path.exists(exe[0]):
-            continue
-        p = start_node([], exe=exe, ns=unique_ns("sig"))
-        time.sleep(after_s)
-        t_signal = time.monotonic()
-        if how in ("ctrl-c", "group-sigterm"):
-            os.killpg(p.pid, signal.SIGINT if how == "ctrl-c" else signal.SIGTERM)
-        else:
-            p.send_signal(signal.SIGINT if how == "sigint" else signal.SIGTERM)
+    exes = [exe for exe in ([sys.executable, "-m", "hsv_rom_sim.ros.sim_node"], [script]) if os.path.exists(exe[0])]
+    # both launched at once (the suite's time) and signalled together after_s later; each one's
+    # exit timed by a thread of its own
+    procs = [start_node([], exe=exe, ns=unique_ns("sig")) for exe in exes]
+    launched = time.monotonic()
+    ended: dict[int, tuple[float, str]] = {}
+
+    def wait(i: int, p: subprocess.Popen) -> None:
         try:
             out = p.communicate(timeout=30)[0]
         except subprocess.TimeoutExpired:
             p.kill()
-            raise
-        took_s = time.monotonic() - t_signal
+            out = p.communicate()[0] + "\n(killed: no exit within 30 s of the signal)"
+        ended[i] = (time.monotonic(), out)
+
+    time.sleep(max(0.0, after_s - (time.monotonic() - launched)))
+    t_signal = time.monotonic()
+    for p in procs:
+        if how in ("ctrl-c", "group-sigterm"):
+            os.killpg(p.pid, signal.SIGINT if how == "ctrl-c" else signal.SIGTERM)
+        else:
+            p.send_signal(signal.SIGINT if how == "sigint" else signal.SIGTERM)
+    waiters = [threading.Thread(target=wait, args=(i, p)) for i, p in enumerate(procs)]
+    for w in waiters:
+        w.start()
+    for w in waiters:
+        w.join()
+    limit_s = 3.0 if after_s >= 4.0 else 5.0
+    for i, (exe, p) in enumerate(zip(exes, procs)):
+        t_end, out = ended[i]
         assert p.returncode == 0, (exe, out[-3000:])
         assert "Traceback" not in out, (exe, out[-3000:])
-        limit_s = 3.0 if after_s >= 4.0 else 5.0
+        took_s = t_end - t_signal
         assert took_s < limit_s, (exe, f"exited {took_s:.2f} s after the signal", out[-3000:])
 
 
