@@ -74,14 +74,15 @@ def step_params(actuator: FinActuator, envelope: Envelope | None, dt: float, n: 
                       c(flo, dtype=float), c(fhi, dtype=float), int(nflow))
 
 
-def rk4_step(rate: RateFn, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+def rk4_step(rate: RateFn, x: np.ndarray, u: np.ndarray, dt: float, k1: np.ndarray | None = None) -> np.ndarray:
     """One classical RK4 step of x' = rate(x, u) with u held.
 
     Shape-agnostic: x (n,), u (m,) with a single-point ``rate``, or a batch X (N, n), U (N, m)
-    with a batched ``rates`` (N, n) -> (N, n).
+    with a batched ``rates`` (N, n) -> (N, n). ``k1``: rate(x, u) when the caller has it already.
     """
     h2 = 0.5 * dt
-    k1 = rate(x, u)
+    if k1 is None:
+        k1 = rate(x, u)
     k2 = rate(x + h2 * k1, u)
     k3 = rate(x + h2 * k2, u)
     k4 = rate(x + dt * k3, u)
@@ -224,6 +225,7 @@ class FixedStepSim:
         self.status = StepStatus.OK
         self._air_k: np.ndarray | None = None       # the air row of the pending step (k)
         self._air_last: np.ndarray | None = None    # ... and of the last step taken (None at t = 0)
+        self._rate_memo: tuple | None = None          # (rate, x, fins, x_dot) of the last state_rate
         if self._rec_air is not None:
             self._rec_air[:] = 0.0                  # state_rate at t = 0: still air
         if self.air is not None:
@@ -244,7 +246,7 @@ class FixedStepSim:
         dt = self.dt
         fins = self.actuator.step(self.fins, cmd, dt)
         if a is None:
-            x = rk4_step(self.rate, self.x, fins, dt)
+            x = rk4_step(self.rate, self.x, fins, dt, self._memo_rate(self.x, fins))
         else:
             rates, a2 = self._rates_air, a[None, :]
 
@@ -301,7 +303,20 @@ class FixedStepSim:
             return self._K.rate_point(self._rec_t, self.x, self.fins)
         if self.air is not None and self._air_last is not None:
             return self._rates_air(self.x[None, :], self.fins[None, :], air=self._air_last[None, :])[0]
-        return np.asarray(self.rate(self.x, self.fins), dtype=float)
+        xd = np.asarray(self.rate(self.x, self.fins), dtype=float)
+        if self.air is None:
+            # the next step's first RK4 stage when its fins are these (a held command): a
+            # stepper that records x_dot every step evaluates a numpy plant 4 times a step, not 5
+            self._rate_memo = (self.rate, self.x.copy(), self.fins.copy(), xd.copy())
+        return xd
+
+    def _memo_rate(self, x: np.ndarray, fins: np.ndarray) -> np.ndarray | None:
+        """rate(x, fins) from the last :meth:`state_rate` when it was taken at exactly this x and
+        these fins by this rate (the same call: the same bits), else None."""
+        m = self._rate_memo
+        if m is None or m[0] is not self.rate or not (np.array_equal(m[1], x) and np.array_equal(m[2], fins)):
+            return None
+        return m[3].copy()
 
     def _pending_air(self) -> np.ndarray | None:
         """The air row (9,) of step k (drawn once per step index: a held or diverged step that is

@@ -180,3 +180,40 @@ def test_run_in_blocks_equals_step_by_step_bit_for_bit():
     np.testing.assert_array_equal(blocks.x, one.x)
     np.testing.assert_array_equal(blocks.fins, one.fins)
     np.testing.assert_array_equal(blocks.fin_rate, one.fin_rate)
+
+
+def test_a_recorded_state_rate_is_the_next_step_s_first_stage_with_the_same_bits():
+    """The stepper records x_dot after every step (realtime/loop.py): on the numpy path, with the
+    fins held, the next RK4 step takes it as its first stage (4 rate calls a step and record, not
+    5); a command that moves the fins, or a state changed in between, is evaluated afresh; the
+    trajectory is bit-identical to a run that never asks for x_dot."""
+    A = np.array([[0.0, 1.0], [-4.0, -0.3]])
+    calls = []
+
+    def rate(x, u):
+        calls.append(1)
+        return A @ x + np.array([0.0, np.sin(u[0]) + x[0] ** 3])
+
+    cmds = [np.array([0.1 * (k >= 20) - 0.05 * (k >= 60)]) for k in range(100)]
+
+    def fly(record: bool):
+        sim = FixedStepSim(rate, 1e-2, np.array([0.3, -0.1]), np.zeros(1))
+        rows = []
+        for k, c in enumerate(cmds):
+            sim.step(c)
+            if record:
+                rows.append((sim.x.copy(), sim.fins.copy(), sim.state_rate()))
+            if k == 70:
+                sim.x = sim.x + 1e-3                   # a state set between two steps
+        return sim, rows
+
+    calls.clear()
+    plain, _ = fly(False)
+    assert len(calls) == 4 * len(cmds)
+    calls.clear()
+    recorded, rows = fly(True)
+    # fresh first stages: the first step, the fins moving at k = 20 and 60, the state set at 70
+    assert len(calls) == 4 * len(cmds) + 4
+    assert np.array_equal(recorded.x, plain.x) and np.array_equal(recorded.fins, plain.fins)
+    for x, f, xd in rows[::7]:
+        assert np.array_equal(xd, rate(x, f))
