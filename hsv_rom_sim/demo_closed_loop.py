@@ -6,6 +6,10 @@ plant, and the eq. 16 comparison of the two.
     python -m hsv_rom_sim.demo_closed_loop --plant reference     # ... and on the plant, compared
     ros2 run hsv_rom_sim demo_closed_loop --plant reference --duration 5
 
+With ``--plant reference`` the two flights fly at once, each in a namespace of its own
+(``<namespace>/rom``, ``<namespace>/reference``; ``--one-at-a-time``: one after the other in
+``<namespace>``): lockstep makes each flight's states independent of the other's timing.
+
 Each flight: ``sim_node`` (``step_on_command: true``: every fin command advances one 1-ms step and
 its state is published at once; ``record: true``) and ``autopilot_node`` (``lockstep: true``, 200
 Hz: a new command every 5 states, gains from the model linearised at its trim, so both flights
@@ -276,7 +280,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default=None, help="model file (default: the envelope model "
                     "hsv_rom_sim/models/ic3x_envelope.npz where it exists, else sim_node's default)")
     ap.add_argument("--out", default="bags", help="parent folder of the bags and logs")
-    ap.add_argument("--namespace", default=None, help="ROS namespace (default unique to this run)")
+    ap.add_argument("--namespace", default=None, help="ROS namespace (default unique to this run); with "
+                    "--plant reference the two flights fly at once in <namespace>/rom and <namespace>/reference")
+    ap.add_argument("--one-at-a-time", action="store_true", help="with --plant reference: fly the ROM, then "
+                    "the plant, both in <namespace> (the default flies them at once)")
     ap.add_argument("--json", default=None, help="write the comparison here")
     ap.add_argument("--fin-rate-limit-deg-s", type=float, default=0.0, help="sim_node's fin rate limit "
                     "(default 0: the ideal actuator, as the manoeuvre suite and fly_closed_loop's default)")
@@ -317,25 +324,55 @@ def main(argv: list[str] | None = None) -> int:
     ns = "/" + (a.namespace or f"hsv_demo_cl_{os.getpid()}").strip("/")
     out.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
-    flights = {}
-    for p in plants:
+    together = len(plants) > 1 and not a.one_at_a_time
+    spaces = {p: f"{ns}/{p}" if together else ns for p in plants}
+    flights: dict[str, dict[str, Any]] = {}
+    errors: dict[str, str] = {}
+
+    def fly_one(p: str) -> None:
         tmo = a.timeout_s or (120 + (15.0 if p == "rom" else 40.0) * a.duration)
-        print(f"demo_closed_loop: {p}: sim_node + autopilot_node in {ns}, {a.duration:g} s, "
-              f"steps {a.steps}, rates from {a.rate_source}"
-              + (f", sim_node {' '.join(sp.text for sp in sim_params)}" if sim_params else ""), flush=True)
         try:
-            flights[p] = fly(p, ns, out, f"closed_loop_{stamp}_{p}", a.steps, a.duration, a.model, tmo,
+            flights[p] = fly(p, spaces[p], out, f"closed_loop_{stamp}_{p}", a.steps, a.duration, a.model, tmo,
                              a.fin_rate_limit_deg_s, sim_params=sim_params, rate_source=a.rate_source)
         except RuntimeError as exc:
-            print(f"demo_closed_loop: {exc}", file=sys.stderr)
-            return 1
+            errors[p] = str(exc)
+
+    def started(p: str) -> None:
+        print(f"demo_closed_loop: {p}: sim_node + autopilot_node in {spaces[p]}, {a.duration:g} s, "
+              f"steps {a.steps}, rates from {a.rate_source}"
+              + (f", sim_node {' '.join(sp.text for sp in sim_params)}" if sim_params else ""), flush=True)
+
+    def landed(p: str) -> None:
         f = flights[p]
         print(f"demo_closed_loop: {p}: {f['k'].size} states recorded to {f['bag']}/ in {f['wall_s']:.1f} s wall",
               flush=True)
+
+    if together:              # both at once, each in a namespace of its own (lockstep: the same states)
+        import threading
+        workers = [threading.Thread(target=fly_one, args=(p,)) for p in plants]
+        for p, w in zip(plants, workers):
+            started(p)
+            w.start()
+        for w in workers:
+            w.join()
+        for p in plants:
+            if p in flights:
+                landed(p)
+    else:
+        for p in plants:
+            started(p)
+            fly_one(p)
+            if p in errors:
+                break
+            landed(p)
+    for p, why in errors.items():
+        print(f"demo_closed_loop: {why}", file=sys.stderr)
+    if errors:
+        return 1
     res: dict[str, Any] = {"steps": a.steps, "duration_s": a.duration, "namespace": ns, "model": a.model,
                            "sim_params": [sp.text for sp in sim_params], "rate_source": a.rate_source,
                            "flights": {p: {"bag": f["bag"], "n_states": int(f["k"].size), "wall_s": f["wall_s"],
-                                           "attempts": f["attempts"],
+                                           "attempts": f["attempts"], "namespace": spaces[p],
                                            "last_t_s": float(f["k"][-1] * 1e-3)} for p, f in flights.items()}}
     rom = flights["rom"]
     i = {s: STATE_NAMES.index(s) for s in ("phi", "theta", "psi")}

@@ -34,6 +34,8 @@ def test_closed_loop_demo_holds_attitude_steps_rom_and_reference_within_eq16_5_p
     d = json.loads(js.read_text())
     for f in d["flights"].values():
         assert f["n_states"] >= 1000 * T_S and f["last_t_s"] >= T_S - 1e-9, f
+    # the two flights flew at once, each in a namespace of its own
+    assert {f["namespace"] for f in d["flights"].values()} == {d["namespace"] + "/rom", d["namespace"] + "/reference"}
     c = d["comparison"]
     assert c["n_steps_compared"] >= 1000 * T_S
     assert {"phi", "theta", "psi", "p", "q", "r"} <= set(c["moving"])
