@@ -157,6 +157,8 @@ class Listener:
         self.sent: dict[str, list[float]] = {}
         self._clients: dict[str, Any] = {}
         self.lock = threading.Lock()
+        self._arrived = threading.Condition()     # notified at every message kept (wait_for)
+        self._n_arrived = 0
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self._stop = False
@@ -201,6 +203,9 @@ class Listener:
             with self.lock:
                 self.got[topic].append(msg)
                 self.sent[topic].append(info["source_timestamp"] * 1e-9)
+            with self._arrived:
+                self._n_arrived += 1
+                self._arrived.notify_all()
         self.node.create_subscription(cls, self.resolve(topic), cb, self.qos)
 
     def publisher(self, cls: Any, topic: str, qos: Any = None) -> Any:
@@ -225,11 +230,19 @@ class Listener:
             return list(zip(self.sent.get(topic, []), self.got.get(topic, [])))
 
     def wait_for(self, cond: Callable[[], bool], timeout: float, what: str = "condition") -> None:
+        """Until ``cond()``: checked again at every message this listener keeps (a lockstep loop
+        waits for its state, not for a poll period) and every 10 ms (the graph, futures)."""
         end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > end:
+        while True:
+            seen = self._n_arrived
+            if cond():
+                return
+            left = end - time.monotonic()
+            if left <= 0:
                 raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
-            time.sleep(0.01)
+            with self._arrived:
+                if self._n_arrived == seen:              # nothing arrived since cond() looked
+                    self._arrived.wait(min(0.01, left))
 
     def client(self, srv_type: Any, name: str, timeout: float = 10.0) -> Any:
         """A service client of ``name`` (resolved), ready (or TimeoutError)."""
@@ -245,11 +258,10 @@ class Listener:
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
         cli = self.client(srv_type, name, timeout)
         fut = cli.call_async(request)
-        end = time.monotonic() + timeout
-        while not fut.done():
-            if time.monotonic() > end:
-                raise TimeoutError(f"service {self.resolve(name)} did not answer")
-            time.sleep(0.001)
+        done = threading.Event()
+        fut.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout) and not fut.done():
+            raise TimeoutError(f"service {self.resolve(name)} did not answer")
         return fut.result()
 
     def close(self) -> None:
