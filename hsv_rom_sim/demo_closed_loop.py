@@ -380,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
                                  for p, f in flights.items()}
     if "reference" in flights:
         from .sim.dynamics import load_dynamics
-        dyn = load_dynamics({"kind": "rom", "model_path": a.model})
+        dyn = load_dynamics({"kind": "rom", "model_path": a.model, "compiled": False})   # its trim and names
         c = compare(flights["reference"], rom, dyn, a.model)
         res["comparison"] = c
         print(f"demo_closed_loop: ROM vs reference plant over {c['n_steps_compared']} steps: eq. 16 mean "

@@ -119,7 +119,8 @@ def base_fins(cfg: ManeuverConfig) -> np.ndarray:
         if path is None and not default_model_path().exists():
             dyn = load_dynamics({"kind": "plant", "plant": cfg.plant})
         else:
-            dyn = load_dynamics({"kind": "rom", "model_path": path})
+            # only its trim: no compiled record to build, no numba to load (~1.5 s of start-up)
+            dyn = load_dynamics({"kind": "rom", "model_path": path, "compiled": False})
         if list(dyn.input_names) != list(cfg.input_names):
             raise ValueError(f"base: the model's inputs {dyn.input_names} differ from {cfg.input_names}")
         return np.asarray(dyn.trim[1], dtype=float)

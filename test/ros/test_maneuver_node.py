@@ -129,3 +129,17 @@ def test_sim_time_source_follows_clock():
     finally:
         stop.set()
         lis.close()
+
+
+def test_the_trim_base_is_the_model_s_trim_and_loads_no_numba():
+    """``base: trim`` reads the shipped model's trim without building its compiled record (the
+    node starts ~1.5 s sooner): the same fins as the compiled model's trim, numba never loaded."""
+    code = ("import sys, json; from hsv_rom_sim.ros.maneuver_node import base_fins, load_config; "
+            "b = base_fins(load_config(None)); print(json.dumps([list(b), 'numba' in sys.modules]))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-2000:]
+    import json
+    base, numba_loaded = json.loads(p.stdout.strip().splitlines()[-1])
+    from hsv_rom_sim.sim.dynamics import load_dynamics
+    assert base == list(np.asarray(load_dynamics({"kind": "rom", "model_path": None}).trim[1], dtype=float))
+    assert numba_loaded is False
