@@ -6,9 +6,12 @@ plant, and the eq. 16 comparison of the two.
     python -m hsv_rom_sim.demo_closed_loop --plant reference     # ... and on the plant, compared
     ros2 run hsv_rom_sim demo_closed_loop --plant reference --duration 5
 
-With ``--plant reference`` the two flights fly at once, each in a namespace of its own
-(``<namespace>/rom``, ``<namespace>/reference``; ``--one-at-a-time``: one after the other in
-``<namespace>``): lockstep makes each flight's states independent of the other's timing.
+With ``--plant reference`` the ROM flies first, then the plant, in ``<namespace>``; ``--together``
+flies them at once, each in a namespace of its own (``<namespace>/rom``,
+``<namespace>/reference``; lockstep makes each flight's states independent of the other's
+timing). On a 2-core host (2026-12-25) that pays for short flights, whose start-ups overlap
+(1 s each: 31.7 s against 42.8 s of wall time), and not for longer ones, where the two lockstep
+loops share the cores (5 s each: 99.5 s against 91.3 s); with more cores it should pay for both.
 
 Each flight: ``sim_node`` (``step_on_command: true``: every fin command advances one 1-ms step and
 its state is published at once; ``record: true``) and ``autopilot_node`` (``lockstep: true``, 200
@@ -280,10 +283,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", default=None, help="model file (default: the envelope model "
                     "hsv_rom_sim/models/ic3x_envelope.npz where it exists, else sim_node's default)")
     ap.add_argument("--out", default="bags", help="parent folder of the bags and logs")
-    ap.add_argument("--namespace", default=None, help="ROS namespace (default unique to this run); with "
-                    "--plant reference the two flights fly at once in <namespace>/rom and <namespace>/reference")
-    ap.add_argument("--one-at-a-time", action="store_true", help="with --plant reference: fly the ROM, then "
-                    "the plant, both in <namespace> (the default flies them at once)")
+    ap.add_argument("--namespace", default=None, help="ROS namespace (default unique to this run)")
+    ap.add_argument("--together", action="store_true", help="with --plant reference: fly the ROM and the plant "
+                    "at once, in <namespace>/rom and <namespace>/reference (faster for short flights or with 4 "
+                    "or more cores; on 2 cores a 5-s flight took longer: module docstring)")
     ap.add_argument("--json", default=None, help="write the comparison here")
     ap.add_argument("--fin-rate-limit-deg-s", type=float, default=0.0, help="sim_node's fin rate limit "
                     "(default 0: the ideal actuator, as the manoeuvre suite and fly_closed_loop's default)")
@@ -324,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
     ns = "/" + (a.namespace or f"hsv_demo_cl_{os.getpid()}").strip("/")
     out.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
-    together = len(plants) > 1 and not a.one_at_a_time
+    together = len(plants) > 1 and a.together
     spaces = {p: f"{ns}/{p}" if together else ns for p in plants}
     flights: dict[str, dict[str, Any]] = {}
     errors: dict[str, str] = {}

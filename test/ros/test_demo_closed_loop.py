@@ -28,13 +28,13 @@ def test_closed_loop_demo_holds_attitude_steps_rom_and_reference_within_eq16_5_p
     js = tmp_path / "demo.json"
     cmd = [sys.executable, "-m", "hsv_rom_sim.demo_closed_loop", "--plant", "reference", "--duration", str(T_S),
            "--out", str(out), "--json", str(js), "--namespace", unique_ns("democl"),
-           "--timeout-s", "60", "--steps", *STEPS]
+           "--timeout-s", "60", "--together", "--steps", *STEPS]
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=170, env=os.environ.copy())
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     d = json.loads(js.read_text())
     for f in d["flights"].values():
         assert f["n_states"] >= 1000 * T_S and f["last_t_s"] >= T_S - 1e-9, f
-    # the two flights flew at once, each in a namespace of its own
+    # --together (the suite's time): the two flights flew at once, each in a namespace of its own
     assert {f["namespace"] for f in d["flights"].values()} == {d["namespace"] + "/rom", d["namespace"] + "/reference"}
     c = d["comparison"]
     assert c["n_steps_compared"] >= 1000 * T_S
