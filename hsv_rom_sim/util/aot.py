@@ -130,7 +130,6 @@ class AotKernels:
         rt = rec if type(rec) is tuple else tuple(rec)
         return self._rate[len(rt)](rt, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float))
 
-
     def rates_batch(self, rec: Any, X: np.ndarray, U: np.ndarray, A: np.ndarray, V: np.ndarray
                     ) -> np.ndarray:
         """rom/envelope/kernels.rates_batch on one thread, its arrays as rom/envelope/records.py's
