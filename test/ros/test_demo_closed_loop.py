@@ -58,3 +58,41 @@ def test_closed_loop_demo_holds_attitude_steps_rom_and_reference_within_eq16_5_p
     k = k[k <= round(1000 * T_S)]
     scale = np.abs(fl.x).max(axis=0) + 1e-12
     assert np.max(np.abs(X[: k.size] - fl.x[k]) / scale) < 1e-6
+
+
+def test_the_flights_fly_one_after_the_other_in_one_namespace_unless_together(tmp_path, monkeypatch):
+    """The demo's orchestration with its flights stood in for (no node started): by default the
+    ROM flies, then the plant, both in ``--namespace``; ``--together`` flies them at once, each
+    in a namespace of its own; both give the comparison of the two flights' states."""
+    import time
+
+    from hsv_rom_sim import demo_closed_loop as dcl
+    from hsv_rom_sim.sim.dynamics import load_dynamics
+    x0 = np.asarray(load_dynamics({"kind": "rom", "model_path": None, "compiled": False}).trim[0], dtype=float)
+    log = []
+
+    def flight(plant, ns, out, name, steps, duration_s, *args, **kwargs):
+        log.append(("start", plant, ns))
+        time.sleep(0.5)
+        log.append(("end", plant, ns))
+        n = int(round(duration_s * 1e3)) + 1
+        x = np.tile(x0, (n, 1))
+        x[:, 10] += np.linspace(0.0, 0.01, n)                        # theta moves
+        return {"plant": plant, "bag": str(out / name), "k": np.arange(n), "x": x, "wall_s": 0.5, "attempts": 1}
+    monkeypatch.setattr(dcl, "fly", flight)
+    for together in (False, True):
+        log.clear()
+        js = tmp_path / f"together_{together}.json"
+        argv = ["--plant", "reference", "--duration", "0.05", "--out", str(tmp_path), "--namespace", "t",
+                "--json", str(js)] + (["--together"] if together else [])
+        assert dcl.main(argv) == 0
+        d = json.loads(js.read_text())
+        spaces = {p: f["namespace"] for p, f in d["flights"].items()}
+        assert d["comparison"]["eq16_max"] == 0.0 and d["comparison"]["moving"] == ["theta"]
+        if together:
+            assert spaces == {"rom": "/t/rom", "reference": "/t/reference"}
+            assert [e[0] for e in log[:2]] == ["start", "start"]     # the two flights overlapped
+        else:
+            assert spaces == {"rom": "/t", "reference": "/t"}
+            assert log == [("start", "rom", "/t"), ("end", "rom", "/t"),
+                           ("start", "reference", "/t"), ("end", "reference", "/t")]
