@@ -44,11 +44,6 @@ def _examples() -> list[tuple]:
     return [tuple(poly), tuple(env)]
 
 
-def _batch_examples() -> list[tuple]:
-    """The record types whose batched rate is compiled (the envelope form's; the paper form's
-    batch is numpy, rom/svd_rom.py)."""
-    return _examples()[1:]
-
 
 def build_aot(out: Path | None = None, quiet: bool = False) -> Path:
     """Build the module into ``out`` (default: util/aot.py's :func:`aot_path`); returns its path.
@@ -72,14 +67,14 @@ def build_aot(out: Path | None = None, quiet: bool = False) -> Path:
         cc.output_dir = tmp
         cc.target_cpu = "host"                           # as numba's JIT compiles: the same bits
         cc.verbose = False
+        a2, a3 = types.float64[:, ::1], types.float64[:, :, ::1]
         for rt in _examples():
             r, n = typeof(rt), len(rt)
             step_sig = types.UniTuple(types.int64, 2)(r, pt, arr, arr, arr, arr, arr, arr, types.int8[::1])
             cc.export(f"step_r{n}", step_sig)(SK._step.py_func)
             cc.export(f"rate_r{n}", arr(r, arr, arr))(RK._rate_point.py_func)
-        a2, a3 = types.float64[:, ::1], types.float64[:, :, ::1]
-        for rt in _batch_examples():
-            cc.export(f"rates_r{len(rt)}", types.void(typeof(rt), a2, a2, a2, a2, a2))(EK._env_rates_rows.py_func)
+            if n == len(EK.EnvRate._fields):       # the envelope form's batch (the paper form's is numpy)
+                cc.export(f"rates_r{n}", types.void(r, a2, a2, a2, a2, a2))(EK._env_rates_rows.py_func)
         cc.export("dryden", types.void(a2, a2, a2, a2, a3, a3, a2))(SK._dryden.py_func)
         cc.compile()
         built = next(Path(tmp).glob(f"{MODULE_NAME}*"))

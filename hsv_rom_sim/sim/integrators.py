@@ -316,7 +316,7 @@ class FixedStepSim:
         m = self._rate_memo
         if m is None or m[0] is not self.rate or not (np.array_equal(m[1], x) and np.array_equal(m[2], fins)):
             return None
-        return m[3].copy()
+        return m[3]                                   # (rk4_step only reads its k1)
 
     def _pending_air(self) -> np.ndarray | None:
         """The air row (9,) of step k (drawn once per step index: a held or diverged step that is

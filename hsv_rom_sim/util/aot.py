@@ -87,6 +87,8 @@ class AotKernels:
     """The entries of a loaded build, called as sim/kernels.step and rom/kernels.rate_point."""
 
     def __init__(self, module: ModuleType) -> None:
+        from ..rom.records import record_args   # (here, not at the top: rom imports this module)
+        self._args = record_args
         self.module = module
         self.path = str(getattr(module, "__file__", ""))
         #: record field count (how the compiled entries tell record types apart) -> entry
@@ -110,7 +112,7 @@ class AotKernels:
     def step(self, rec: Any, p: tuple, x: np.ndarray, fins: np.ndarray, cmd: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray, int]:
         """sim/kernels.step: (x', fins', fin_rate, code, envelope status (d,) int8, outside count)."""
-        rt = rec if type(rec) is tuple else tuple(rec)
+        rt = self._args(rec)
         c = np.ascontiguousarray           # the entries take C-contiguous float64 (no copy when so)
         x, fins, cmd = c(x, dtype=float), c(fins, dtype=float), c(cmd, dtype=float)
         xn, new, fr = np.empty(x.shape[0]), np.empty(fins.shape[0]), np.empty(fins.shape[0])
@@ -127,14 +129,14 @@ class AotKernels:
 
     def rate_point(self, rec: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """rom/kernels.rate_point: x_dot (n,) at one point."""
-        rt = rec if type(rec) is tuple else tuple(rec)
+        rt = self._args(rec)
         return self._rate[len(rt)](rt, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float))
 
     def rates_batch(self, rec: Any, X: np.ndarray, U: np.ndarray, A: np.ndarray, V: np.ndarray
                     ) -> np.ndarray:
         """rom/envelope/kernels.rates_batch on one thread, its arrays as rom/envelope/records.py's
         ``batch_args`` makes them: x_dot (N, n), each row the same bits as :meth:`rate_point`."""
-        rt = rec if type(rec) is tuple else tuple(rec)
+        rt = self._args(rec)
         out = np.empty(X.shape)
         self._rates[len(rt)](rt, X, U, A, V, out)
         return out

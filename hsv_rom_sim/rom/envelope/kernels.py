@@ -124,22 +124,21 @@ with kernel_cache():
         # bit), in nch contiguous chunks of rows across numba's threads, each with its own buffers
         N = X.shape[0]
         for c in prange(nch):
-            feat = np.empty(rec.feat.size)
-            z = np.empty(rec.z.size)
-            cl = np.empty(rec.cl.size)
-            for i in range(c * N // nch, (c + 1) * N // nch):
-                _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
-                              out[i], feat, z, cl)
+            _env_rows(rec, X, U, A, V, out, c * N // nch, (c + 1) * N // nch)
 
     @njit(cache=True)
     def _env_rates_rows(rt, X, U, A, V, out):  # pragma: no cover - compiled
         # _env_rates_batch on one thread, the record as the plain tuple (rom/kernels.record_args):
         # the ahead-of-time build's batch entry (sim/aot_build.py), the same bits row by row
-        rec = as_record(rt)
+        _env_rows(as_record(rt), X, U, A, V, out, 0, X.shape[0])
+
+    @njit(cache=True, inline="always")
+    def _env_rows(rec, X, U, A, V, out, lo, hi):  # pragma: no cover - compiled
+        # rows lo..hi-1 with work buffers of their own; air and vehicle rows (1, .) broadcast
         feat = np.empty(rec.feat.size)
         z = np.empty(rec.z.size)
         cl = np.empty(rec.cl.size)
-        for i in range(X.shape[0]):
+        for i in range(lo, hi):
             _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
                           out[i], feat, z, cl)
 
