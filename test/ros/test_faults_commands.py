@@ -347,6 +347,7 @@ def test_a_10_khz_burst_for_10_s_keeps_the_node_stepping_and_counts_every_comman
     # the last valid command holds: the trim fins (the burst's last valid message) and then
     # invalid ones only
     time.sleep(0.5)
+    t_after_burst_ns = time.time_ns()             # what the bag logs before this came from the burst
     node["pub"].publish(Float64MultiArray(data=[float(a) for a in u0]))
     time.sleep(0.3)
     for _ in range(50):
@@ -362,9 +363,10 @@ def test_a_10_khz_burst_for_10_s_keeps_the_node_stepping_and_counts_every_comman
     # every command the node received is in its bag: the counters agree with it exactly
     from hsv_rom_sim.bag.reader import BagReader
     acc = rej = 0
+    burst_kinds: dict[tuple[str, str], int] = {}  # (topic, "accepted" or the reason) -> count, burst only
     with BagReader(node["bag"]) as r:
-        for topic, _typ, _lt, _pt, msg in r.messages([lis.resolve("/fin_cmd"), lis.resolve("/fin_cmd_joint")],
-                                                     start_ns=t_reset_ns):
+        for topic, _typ, log_ns, _pt, msg in r.messages([lis.resolve("/fin_cmd"), lis.resolve("/fin_cmd_joint")],
+                                                        start_ns=t_reset_ns):
             o = Oracle(u0)
             if topic == lis.resolve("/fin_cmd"):
                 o.array(list(msg.data))
@@ -372,13 +374,20 @@ def test_a_10_khz_burst_for_10_s_keeps_the_node_stepping_and_counts_every_comman
                 o.joint(list(msg.name), list(msg.position))
             acc += o.accepted
             rej += o.rejected
+            if log_ns < t_after_burst_ns:
+                for kind in (["accepted"] if o.accepted else list(o.reasons)):
+                    burst_kinds[(topic, kind)] = burst_kinds.get((topic, kind), 0) + 1
     acc_run, rej_run = int(d["accepted"]), int(d["rejected"])
     assert (acc, rej) == (acc_run, rej_run), ((acc, rej), (acc_run, rej_run))
     received = acc_run - acc0 + rej_run - rej0
     print(f"burst: {sent} sent in {wall:.2f} s, {received} received and counted "
-          f"({acc_run - acc0} accepted, {rej_run - rej0} rejected)")
-    # how many the node takes depends on the host (5,726 alone on a 2-core VM, 2,344 in a loaded
-    # full run): a few hundred of each kind exercise both paths; that every one is counted is the
-    # equality with the bag above
-    assert rej_run - rej0 > 200 and acc_run - acc0 > 200
+          f"({acc_run - acc0} accepted, {rej_run - rej0} rejected); from the burst by kind: {burst_kinds}")
+    # how many the node takes depends on the host and its load (5,726 alone on a 2-core VM, 2,344 in
+    # a loaded full run, 457 on a CI host), so no count is asked for: that every one is counted is the
+    # equality with the bag above, and every path of the burst's cycle of seven messages was taken
+    # (any four array or three joint messages in a row hold each of its kinds)
+    fin_cmd, fin_joint = lis.resolve("/fin_cmd"), lis.resolve("/fin_cmd_joint")
+    for want in [(fin_cmd, "accepted"), (fin_cmd, "non_finite"), (fin_cmd, "wrong_length"),
+                 (fin_joint, "accepted"), (fin_joint, "unknown_name"), (fin_joint, "duplicate_name")]:
+        assert burst_kinds.get(want, 0) >= 1, (want, burst_kinds)
     assert received <= sent + 101
