@@ -33,10 +33,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hsv_rom_sim.plants.ic3x import IC3XPlant, pitch_maneuver  # noqa: E402
+from hsv_rom_sim.plants.ic3x import IC3XPlant  # noqa: E402
 from hsv_rom_sim.plants.ic3x.characteristics import characteristics  # noqa: E402
 from hsv_rom_sim.plants.ic3x.convergence import mesh_convergence  # noqa: E402
 from hsv_rom_sim.sampling.complex_step import complex_step_jacobians  # noqa: E402
+from hsv_rom_sim.sim.dynamics import PlantDynamics  # noqa: E402
+from hsv_rom_sim.sim.integrators import simulate_rk4  # noqa: E402
+from hsv_rom_sim.sim.maneuvers import paper_pitch_tophat  # noqa: E402
 
 
 def median_s(fn, calls: int, repeats: int) -> float:
@@ -93,13 +96,14 @@ def main() -> None:
     jac_s = median_s(lambda: complex_step_jacobians(plant, X[:nj], U[:nj]), 1, max(3, args.repeats // 2))
 
     t = time.perf_counter()
-    man = pitch_maneuver(plant, tr, dt=1e-3, t_end=3.0)
+    man = simulate_rk4(PlantDynamics(plant, trim=(tr.x0, tr.u0)), tr.x0, paper_pitch_tophat(tr.u0, start_s=0.0),
+                       dt=1e-3, t_final=3.0, fins0=tr.u0)
     man_s = time.perf_counter() - t
-    Xm = man.X
+    Xm = man.x
     env = {n: {"min": float(Xm[:, i].min()), "max": float(Xm[:, i].max()), "trim": float(tr.x0[i])}
            for i, n in enumerate(plant.state_names)}
-    inside = bool(np.all(box.contains(np.concatenate([man.X, man.U], axis=1))))
-    chars = characteristics(plant, tr, maneuver=False)
+    inside = bool(np.all(box.contains(np.concatenate([man.x, man.fins], axis=1))))
+    chars = characteristics(plant, tr)
     chars.update({"maneuver_eta2_span_of_width": float(np.ptp(Xm[:, 13]) / 0.002),
                   "maneuver_eta2dot_span_of_width": float(np.ptp(Xm[:, 15]) / 0.2)})
 

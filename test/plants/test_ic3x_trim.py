@@ -1,9 +1,13 @@
-"""IC3X-like plant: trim residual, the paper's pitch-up manoeuvre and the sampling box."""
+"""IC3X-like plant: trim residual, the paper's pitch-up manoeuvre and the sampling box (the
+manoeuvre flown by the package's one fixed-step convention, sim/integrators.py)."""
 import numpy as np
 import pytest
 
-from hsv_rom_sim.plants.ic3x import BOX_USER_UNITS, IC3XPlant, fin_schedule, pitch_maneuver, solve_trim
+from hsv_rom_sim.plants.ic3x import BOX_USER_UNITS, IC3XPlant, solve_trim
 from hsv_rom_sim.plants.ic3x.paperbox import TABLE3_USER_UNITS, paper_box_user_units
+from hsv_rom_sim.sim.dynamics import PlantDynamics
+from hsv_rom_sim.sim.integrators import simulate_rk4
+from hsv_rom_sim.sim.maneuvers import paper_pitch_tophat
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +22,11 @@ def trimmed(plant):
 
 @pytest.fixture(scope="module")
 def maneuver(plant, trimmed):
-    return pitch_maneuver(plant, trimmed, dt=1e-3, t_end=3.0)
+    """The paper's top hat (every fin +1 deg for 1 s) from t = 0, 3 s by RK4 at 1 ms: the flight
+    the default box was derived from (x (K+1, 16) and the fins flown (K+1, 4))."""
+    x0, u0 = trimmed.x0, trimmed.u0
+    return simulate_rk4(PlantDynamics(plant, trim=(x0, u0)), x0, paper_pitch_tophat(u0, start_s=0.0),
+                        dt=1e-3, t_final=3.0, fins0=u0)
 
 
 def test_trim_residual_below_1e8_of_trim_forces(plant, trimmed):
@@ -50,18 +58,18 @@ def test_fixed_thrust_trim_recovers_speed(plant, trimmed):
     np.testing.assert_allclose(res.x0, trimmed.x0, rtol=1e-8, atol=1e-10)
 
 
-def test_fin_schedule_is_a_one_second_top_hat():
-    t = np.array([0.0, 0.5, 0.999, 1.0, 2.0])
-    U = fin_schedule(t, np.full(4, 0.1), step_deg=1.0, t_on=0.0, duration_s=1.0)
-    np.testing.assert_allclose(U[:3], 0.1 + np.deg2rad(1.0))
-    np.testing.assert_allclose(U[3:], 0.1)
+def test_the_manoeuvre_is_a_one_second_top_hat_from_t_0(trimmed, maneuver):
+    on = np.flatnonzero(np.any(maneuver.cmd != trimmed.u0, axis=1))
+    np.testing.assert_array_equal(on, np.arange(1000))             # steps 0..999: t in [0, 1) s
+    np.testing.assert_allclose(maneuver.cmd[on] - trimmed.u0, np.deg2rad(1.0), rtol=1e-12)
+    assert maneuver.x.shape == (3001, 16) and maneuver.status.name == "OK"
 
 
 def test_maneuver_stays_inside_the_box_with_margin(plant, maneuver):
     """The whole 3-s manoeuvre (RK4 at 1 ms) lies inside the default box; every state that
     enters a rate keeps >= 5 % of its width to both bounds (x, y enter none)."""
     box = plant.default_box()
-    Z = np.concatenate([maneuver.X, maneuver.U], axis=1)
+    Z = np.concatenate([maneuver.x, maneuver.fins], axis=1)
     assert np.all(box.contains(Z))
     lo = (Z.min(axis=0) - box.lo) / (box.hi - box.lo)
     hi = (box.hi - Z.max(axis=0)) / (box.hi - box.lo)
@@ -73,7 +81,7 @@ def test_maneuver_stays_inside_the_box_with_margin(plant, maneuver):
 
 
 def test_maneuver_is_a_pitch_up(plant, trimmed, maneuver):
-    X = maneuver.X
+    X = maneuver.x
     k1 = int(round(1.0 / 1e-3))
     assert np.max(X[:k1, 4]) > np.deg2rad(2.0)                     # q > 0 after the step
     assert np.max(X[:, 10]) > trimmed.x0[10] + np.deg2rad(0.5)    # theta rises
@@ -83,7 +91,7 @@ def test_maneuver_is_a_pitch_up(plant, trimmed, maneuver):
 def test_default_box_is_table3_shifted_by_the_documented_rule(plant, maneuver):
     """BOX_USER_UNITS (and config/ic3x_ranges.yaml, test_ic3x_plant) is the paperbox rule applied
     to the manoeuvre from this plant's trim: a plant change that moves the trim fails here."""
-    Z = np.concatenate([maneuver.X, maneuver.U], axis=1)
+    Z = np.concatenate([maneuver.x, maneuver.fins], axis=1)
     derived = paper_box_user_units(plant.state_names + plant.input_names, Z)
     assert derived == BOX_USER_UNITS
     changed = {n for n in derived if derived[n] != TABLE3_USER_UNITS[n]}

@@ -9,14 +9,13 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from .trim import ManeuverResult, TrimResult, fin_schedule, pitch_maneuver, solve_trim, trim
+from .trim import TrimResult, solve_trim, trim
 
 if TYPE_CHECKING:
     from .plant import BOX_USER_UNITS, DEFAULT_ALTITUDE_M, DEFAULT_MESH_LEVEL, DEFAULT_SPEED_MPS, IC3XPlant
 
-__all__ = ["IC3XPlant", "TrimResult", "ManeuverResult", "solve_trim", "trim", "pitch_maneuver",
-           "fin_schedule", "BOX_USER_UNITS", "DEFAULT_ALTITUDE_M", "DEFAULT_MESH_LEVEL",
-           "DEFAULT_SPEED_MPS"]
+__all__ = ["IC3XPlant", "TrimResult", "solve_trim", "trim", "BOX_USER_UNITS", "DEFAULT_ALTITUDE_M",
+           "DEFAULT_MESH_LEVEL", "DEFAULT_SPEED_MPS"]
 
 _LAZY = {"IC3XPlant", "BOX_USER_UNITS", "DEFAULT_ALTITUDE_M", "DEFAULT_MESH_LEVEL", "DEFAULT_SPEED_MPS"}
 

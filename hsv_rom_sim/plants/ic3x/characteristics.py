@@ -11,18 +11,18 @@ at their trim values unless stated):
 * modes: eigenvalues of the complex-step A at trim, each named by the state that dominates its
   eigenvector after scaling every state by its paper-box width; the rigid short period from A
   with the four modal rows and columns removed (the structure frozen at its trim shape);
-* the paper manoeuvre (pitch_maneuver, RK4 at 1 ms): span (max - min) of eta2 and eta2dot over
-  their Table 3 widths (0.002 and 0.2 1/s) and the largest excursion from trim over the half width;
 * alpha_neutral_deg: the angle of attack (fins at zero, alpha > 0) below which C_m_alpha > 0;
 * thrust_modal_stiffness_ratio: T Phi(L) Phi'(L) / (M_gen w^2), what a follower thrust at the base
   would add to the modal stiffness (the plant omits it).
+
+The manoeuvre's modal response (the spans of eta2 and eta2dot over their Table 3 widths) needs a
+flight, which the plant room does not fly: benchmarks/plant.py flies it by sim/integrators.py.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ...sampling.complex_step import complex_step_jacobians
-from .trim import pitch_maneuver
 
 __all__ = ["aero_coefficients", "derivatives", "mode_table", "characteristics"]
 
@@ -102,7 +102,7 @@ def _pick(modes, kind):
     return c[0] if c else None
 
 
-def characteristics(plant, trim=None, maneuver: bool = True) -> dict:
+def characteristics(plant, trim=None) -> dict:
     """The before/after figures (module docstring) as a flat dict of plain numbers."""
     tr = trim or plant.trim()
     x0, u0 = tr.x0, tr.u0
@@ -145,12 +145,4 @@ def characteristics(plant, trim=None, maneuver: bool = True) -> dict:
     sign = np.flatnonzero(np.diff(np.sign(cma)) != 0)
     out["alpha_neutral_deg"] = float(np.rad2deg(np.interp(
         0.0, cma[sign[0]:sign[0] + 2][::-1], al[sign[0]:sign[0] + 2][::-1]))) if sign.size else float("nan")
-    if maneuver:
-        m = pitch_maneuver(plant, tr, dt=1e-3, t_end=3.0)
-        e2, e2d = m.X[:, 13], m.X[:, 15]
-        out["maneuver_eta2_span_of_width"] = float((e2.max() - e2.min()) / 0.002)
-        out["maneuver_eta2dot_span_of_width"] = float((e2d.max() - e2d.min()) / 0.2)
-        out["maneuver_eta2_peak_of_halfwidth"] = float(np.max(np.abs(e2 - x0[13])) / 0.001)
-        out["maneuver_eta2dot_peak_of_halfwidth"] = float(np.max(np.abs(e2d)) / 0.1)
-        out["maneuver_w_range"] = [float(m.X[:, 2].min()), float(m.X[:, 2].max())]
     return out

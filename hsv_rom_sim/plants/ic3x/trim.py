@@ -1,4 +1,4 @@
-"""Steady, wings-level, level-flight trim of the IC3X-like plant and the paper's manoeuvre.
+"""Steady, wings-level, level-flight trim of the IC3X-like plant.
 
 Trim at the reference altitude h0 (z = 0): v = p = q = r = 0, phi = psi = 0, eta1 = 0, all
 eta rates 0, theta = arctan(w/u) (flight-path angle 0), all four fins at one deflection delta.
@@ -9,8 +9,8 @@ symmetry). Newton's method with complex-step Jacobians, to round-off.
 ``residual`` is the largest generalized-force imbalance of all six rigid and two modal
 equations, m |u'|, m |v'|, m |w'|, |I p'|/L, ..., M_gen |eta''|/L, divided by the weight m g.
 
-The manoeuvre (paper section III.C): from trim, all four fins +1 deg for 1 s (a top hat
-starting at ``t_on``), 3 s in all.
+The paper's manoeuvre from this trim is flown by the fixed-step convention of sim/integrators.py
+(``simulate_rk4`` with sim/maneuvers.py's ``paper_pitch_tophat``), not here: one RK4 in the package.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["TrimResult", "solve_trim", "trim", "pitch_maneuver", "ManeuverResult", "fin_schedule"]
+__all__ = ["TrimResult", "solve_trim", "trim"]
 
 
 @dataclass(frozen=True)
@@ -122,43 +122,3 @@ def solve_trim(plant, speed_mps: float = 1757.0, free_thrust: bool = True, tol: 
 def trim(plant, speed_mps: float | None = None) -> TrimResult:
     """``plant.trim(speed_mps)``: the plant's trim (its own thrust) or a free-thrust trim at a speed."""
     return plant.trim(speed_mps)
-
-
-def fin_schedule(t: np.ndarray, u0: np.ndarray, step_deg: float = 1.0, t_on: float = 0.0,
-                 duration_s: float = 1.0) -> np.ndarray:
-    """Fin inputs (len(t), 4) [rad]: trim u0 plus ``step_deg`` on all fins for t_on <= t < t_on + duration."""
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    on = (t >= t_on) & (t < t_on + duration_s)
-    return u0[None, :] + np.deg2rad(step_deg) * on[:, None] * np.ones((1, 4))
-
-
-@dataclass(frozen=True)
-class ManeuverResult:
-    """Time (K,), states (K, 16), inputs (K, 4) of a fixed-step RK4 run."""
-
-    t: np.ndarray
-    X: np.ndarray
-    U: np.ndarray
-
-
-def pitch_maneuver(plant, trim_result: TrimResult | None = None, dt: float = 1e-3,
-                   t_end: float = 3.0, step_deg: float = 1.0, t_on: float = 0.0,
-                   duration_s: float = 1.0) -> ManeuverResult:
-    """The paper's pitch-up manoeuvre by classical RK4 at step ``dt`` (inputs held over a step,
-    switched on step boundaries)."""
-    tr = trim_result or plant.trim()
-    K = int(round(t_end / dt))
-    t = np.arange(K + 1) * dt
-    U = fin_schedule(t + 0.5 * dt, tr.u0, step_deg, t_on, duration_s)
-    X = np.empty((K + 1, 16))
-    X[0] = tr.x0
-    x = tr.x0[None, :].copy()
-    for k in range(K):
-        u = U[k][None, :]
-        k1 = plant.f(x, u)
-        k2 = plant.f(x + 0.5 * dt * k1, u)
-        k3 = plant.f(x + 0.5 * dt * k2, u)
-        k4 = plant.f(x + dt * k3, u)
-        x = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        X[k + 1] = x[0]
-    return ManeuverResult(t=t, X=X, U=U)
