@@ -9,8 +9,8 @@ stepping process meets (rom/records.py's PolyRate, the paper form; rom/envelope/
 EnvRate, the envelope form), as the entries ``step_r<n>`` and ``rate_r<n>`` (n: the record's field
 count, as the compiled code tells record types apart), the envelope form's batch of rates
 (``rates_r<n>``, rom/envelope/kernels.py's ``_env_rates_rows``: autopilot_node linearises the
-model through it) and the Dryden block (``dryden``, a turbulent run's gusts). ``make setup`` runs it; ~30 s, once per
-installation, package version and CPU.
+model through it) and the Dryden block (``dryden``, a turbulent run's gusts). ``make setup`` runs
+it; 16-35 s, once per installation, package version and CPU.
 """
 from __future__ import annotations
 
@@ -42,7 +42,6 @@ def _examples() -> list[tuple]:
     env = env_rate(np.ones(12), np.ones((3, 4)), np.eye(4), np.zeros(15), np.ones(15),
                    [(np.arange(4), ex, np.ones((4, 2))), (np.arange(4, 8), ex, np.ones((4, 2)))])
     return [tuple(poly), tuple(env)]
-
 
 
 def build_aot(out: Path | None = None, quiet: bool = False) -> Path:

@@ -259,9 +259,9 @@ def test_a_signal_at_any_moment_of_start_up_exits_0_without_a_traceback(after_s,
     """SIGINT to the node, SIGINT to its process group (a terminal's Ctrl-C), SIGTERM to the
     node and to its group (a service manager stopping it: the stepping process gets it too), at
     0.5-4 s after launch, through ``python -m`` and through the console script (ros2 run), the
-    two launched together. A running node (4 s after launch) is gone within 3 s of the signal (0.53-0.68 s here), one
-    still starting within 5 s (0.24-1.7 s here: it waits for the imports under way, then ends
-    a stepper still loading with SIGTERM). Before: a group SIGTERM took 5.2 s (the node waited
+    two launched together. A running node (4 s after launch) is gone within 3 s of the signal
+    (0.53-0.68 s here), one still starting within 5 s (0.24-1.7 s here: it waits for the imports
+    under way, then ends a stepper still loading with SIGTERM). Before: a group SIGTERM took 5.2 s (the node waited
     out its EXIT request to a stepper the signal had ended) and a signal during start-up up to
     3.6 s (the node waited for the stepper to finish loading, to dismiss or stop it)."""
     import sys
