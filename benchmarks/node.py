@@ -36,11 +36,15 @@ Start-up and lockstep (issue #15):
   process whose participant announces every 0.5 s (config/fastdds_quick_discovery.xml, given to
   the waiting subscriber only: the node runs as shipped);
 - lockstep_step_ms_p50: one ``~/step`` round trip (request, step, state published, response, and
-  the new odometry received here), median of 500, shipped model, paused node;
+  the new odometry received here), median of 500, shipped model, a lockstep node
+  (``step_on_command``: stepped in its own process, realtime/inline.py);
+  lockstep_step_paused_ms_p50: the same to a real-time node started paused (``start_paused``),
+  whose steps go to its stepping process and back through two pipe wake-ups;
 - lockstep_rtf_1khz: a controller in the loop at 1 kHz: every step this process publishes a fin
-  command, the node (``step_on_command``) advances one step, and this process receives the new
-  state before it sends the next command; sim time over wall time of 3,000 such steps;
-- lockstep_floor_step_ms_p50, lockstep_floor_rtf_1khz (and their p90/p99/loop keys): the same two
+  command, the lockstep node advances one step, and this process receives the new
+  state before it sends the next command; sim time over wall time of 3,000 such steps (the same
+  node, after its ~/step round trips);
+- lockstep_floor_step_ms_p50, lockstep_floor_rtf_1khz (and their p90/p99/loop keys): the first two
   measurements against benchmarks/_rclpy_echo.py, an rclpy node with the same interfaces and QoS
   that simulates nothing (one Odometry per request or command): what rclpy and the middleware
   cost on this host in this run; lockstep_step_over_floor and lockstep_rtf_1khz_over_floor are
@@ -263,32 +267,30 @@ def startup_with_quick_discovery() -> dict:
         return json.loads(out.read_text())
 
 
-def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False) -> dict:
-    """~/step round trips (ms) and the 1-kHz controller-in-the-loop real-time factor; with
-    ``floor``, the same against benchmarks/_rclpy_echo.py (keys ``lockstep_floor_*``)."""
-    from std_msgs.msg import Float64MultiArray
+def _step_round_trips(cli: Client, ns: str, n_step: int) -> np.ndarray:
+    """``n_step`` ~/step round trips (ms) to the node in ``ns``, each until the response and the
+    new odometry are both here (20 more first, not kept)."""
     from std_srvs.srv import Trigger
+    srv = cli.node.create_client(Trigger, f"{ns}/sim_node/step")
+    assert srv.wait_for_service(timeout_sec=120), "sim_node did not come up"
+    rt = []
+    for _ in range(n_step + 20):
+        n0 = cli.odom_n
+        t = time.perf_counter()
+        fut = srv.call_async(Trigger.Request())
+        cli.spin_until(lambda: fut.done() and cli.odom_n > n0, 10)
+        rt.append(time.perf_counter() - t)
+    return np.array(rt[20:]) * 1e3
+
+
+def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False) -> dict:
+    """~/step round trips (ms) and the 1-kHz controller-in-the-loop real-time factor of a
+    lockstep node (``step_on_command``), then ~/step round trips of a paused real-time node
+    (``start_paused``: its stepping process); with ``floor``, the first two against
+    benchmarks/_rclpy_echo.py (keys ``lockstep_floor_*``)."""
+    from std_msgs.msg import Float64MultiArray
     res: dict = {}
     tag = "floor_" if floor else ""
-    ns = f"/bench_lock_{tag}{os.getpid()}"
-    cli = Client(ns)
-    p = _launch(ns, ["start_paused:=true", "step_rate_hz:=1000.0"], floor=floor)
-    try:
-        srv = cli.node.create_client(Trigger, f"{ns}/sim_node/step")
-        assert srv.wait_for_service(timeout_sec=120), "sim_node did not come up"
-        rt = []
-        for _ in range(n_step + 20):
-            n0 = cli.odom_n
-            t = time.perf_counter()
-            fut = srv.call_async(Trigger.Request())
-            cli.spin_until(lambda: fut.done() and cli.odom_n > n0, 10)
-            rt.append(time.perf_counter() - t)
-        rt_ms = np.array(rt[20:]) * 1e3
-        res.update({f"lockstep_{tag}step_ms_p50": _pct(rt_ms, 50), f"lockstep_{tag}step_ms_p90": _pct(rt_ms, 90),
-                    f"lockstep_{tag}step_ms_p99": _pct(rt_ms, 99)})
-    finally:
-        stop_process(p)
-        cli.close()
     ns = f"/bench_loop_{tag}{os.getpid()}"
     cli = Client(ns)
     p = _launch(ns, ["step_on_command:=true", "step_rate_hz:=1000.0", "fin_cmd_mode:=trim_offset"], floor=floor)
@@ -296,6 +298,9 @@ def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False)
         pub = cli.node.create_publisher(Float64MultiArray, f"{ns}/fin_cmd", cli.qos)
         assert cli.spin_until(lambda: pub.get_subscription_count() > 0, 120), "sim_node did not come up"
         cli.spin_until(lambda: False, 0.5)
+        rt_ms = _step_round_trips(cli, ns, n_step)
+        res.update({f"lockstep_{tag}step_ms_p50": _pct(rt_ms, 50), f"lockstep_{tag}step_ms_p90": _pct(rt_ms, 90),
+                    f"lockstep_{tag}step_ms_p99": _pct(rt_ms, 99)})
         msg = Float64MultiArray(data=[0.0] * 4)
         per = []
         t_start = time.perf_counter()
@@ -311,6 +316,18 @@ def measure_lockstep(n_step: int = 500, n_loop: int = 3000, floor: bool = False)
         per_ms = np.array(per) * 1e3
         res.update({f"lockstep_{tag}rtf_1khz": n_loop * 1e-3 / wall, f"lockstep_{tag}loop_ms_p50": _pct(per_ms, 50),
                     f"lockstep_{tag}loop_ms_p99": _pct(per_ms, 99), f"lockstep_{tag}loop_steps": n_loop})
+    finally:
+        stop_process(p)
+        cli.close()
+    if floor:
+        return res
+    ns = f"/bench_lock_{os.getpid()}"
+    cli = Client(ns)
+    p = _launch(ns, ["start_paused:=true", "step_rate_hz:=1000.0"])
+    try:
+        rt_ms = _step_round_trips(cli, ns, n_step)
+        res.update({"lockstep_step_paused_ms_p50": _pct(rt_ms, 50), "lockstep_step_paused_ms_p90": _pct(rt_ms, 90),
+                    "lockstep_step_paused_ms_p99": _pct(rt_ms, 99)})
     finally:
         stop_process(p)
         cli.close()
@@ -420,8 +437,8 @@ def main(argv: list[str] | None = None) -> int:
     if "rtf_max" in res:
         print(f"{'rtf_max (500 Hz, AFAP)':24s}{res['rtf_max']:14.1f}")
     for k in ("startup_s", "startup_first_s", "startup_ready_s", "startup_floor_s", "startup_quick_discovery_s",
-              "lockstep_step_ms_p50", "lockstep_step_ms_p99",
-              "lockstep_rtf_1khz", "lockstep_loop_ms_p50", "lockstep_loop_ms_p99",
+              "lockstep_step_ms_p50", "lockstep_step_ms_p99", "lockstep_step_paused_ms_p50",
+              "lockstep_step_paused_ms_p99", "lockstep_rtf_1khz", "lockstep_loop_ms_p50", "lockstep_loop_ms_p99",
               "lockstep_floor_step_ms_p50", "lockstep_floor_step_ms_p99", "lockstep_floor_rtf_1khz",
               "lockstep_floor_loop_ms_p50", "lockstep_step_over_floor", "lockstep_rtf_1khz_over_floor"):
         if k in res:

@@ -18,7 +18,7 @@
     odom_frame_id: ""              # frame of the pose; empty: odom (enu) or odom_ned (ned)
     base_frame_id: ""              # frame of the twist and IMU; empty: base_link (enu) or base_link_frd (ned)
     fin_cmd_mode: "absolute"       # absolute: fin_cmd is the fin angles [rad]; trim_offset: deflections about the trim fins [rad] (0 holds trim)
-    step_on_command: false         # lockstep driven by the controller: each accepted fin command advances exactly one step (the node runs paused)
+    step_on_command: false         # lockstep driven by the controller: each accepted fin command advances exactly one step, stepped in the node's process (never in real time: ~/pause false is refused)
     fin_position_limit_deg: 20.0   # fin deflection limit |fin| [deg]; 0 = none [0, 90] [rt]
     fin_rate_limit_deg_s: 300.0    # fin rate limit [deg/s]; 0 = none [0, 1e+06] [rt]
     fin_time_constant_s: 0.0       # first-order fin lag [s]; 0 = ideal [0, 10] [rt]

@@ -98,6 +98,8 @@ class Stepper:
         self.t0 = self.clock()
         self.j = 0
         self.status = S.Status.STARTING
+        #: whether a loop paces this stepper (run()); False in the node's process (realtime/inline.py)
+        self.paced = True
         self.low_latency = False
         self.log = np.empty((4096, 3)) if cfg.timing_log else None
         self.log_n = 0
@@ -164,13 +166,37 @@ class Stepper:
     def enter_real_time(self) -> None:
         """Low-latency wake-ups, once, when the run first paces to the wall clock (at start-up,
         or when Op.CONFIGURE turns an as-fast-as-possible run into a real-time one)."""
-        if self.rtf > 0 and not self.low_latency:
+        if self.rtf > 0 and self.paced and not self.low_latency:
             self.low_latency = True
             err = request_low_latency(self.cfg.slice_us)
             if err:
                 print(f"stepper: {err}", file=sys.stderr, flush=True)
 
     # --- control -----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Record 0 (the initial state), the starting status and the run's start time: what the
+        loop does first, and an in-process stepper (realtime/inline.py) once configured."""
+        ctl = self.shared.ctl
+        self.write(0, 0.0, 0.0, 0, self.fins0)
+        self.status = S.Status.PAUSED if self.cfg.start_paused else S.Status.RUNNING
+        ctl[S.STATUS] = self.status
+        self.t0 = self.clock()
+        ctl[S.RUN_START_NS] = self.t0
+
+    def serve(self, req: int) -> int:
+        """Serve the pending request ``req`` (``ctl[REQ_SEQ]``) and acknowledge it in ``ctl``:
+        its status, result, serve time and sequence (the node's :meth:`SharedSim.request` waits
+        for the sequence; Op.EXIT is acknowledged without a result). Returns the op served."""
+        ctl = self.shared.ctl
+        t_req = self.clock()
+        op, arg = int(ctl[S.REQ_OP]), int(ctl[S.REQ_ARG])
+        res = 0 if op == S.Op.EXIT else self.handle(op, arg)
+        ctl[S.STATUS] = self.status
+        ctl[S.ACK_RES] = res
+        ctl[S.SERVE_NS] = self.clock() - t_req
+        ctl[S.ACK_SEQ] = req
+        return op
+
     def handle(self, op: int, arg: int) -> int:
         """Serve one control op; returns its result code (see SharedSim.request)."""
         st, Stat = self.status, S.Status
@@ -180,7 +206,9 @@ class Stepper:
             if st == Stat.RUNNING:
                 self.status = Stat.PAUSED
         elif op == S.Op.RESUME:
-            if st in (Stat.PAUSED, Stat.HELD, Stat.DIVERGED):
+            if not self.paced:
+                res = -4                                # no loop here to run it
+            elif st in (Stat.PAUSED, Stat.HELD, Stat.DIVERGED):
                 self.status = Stat.RUNNING
                 self.t0, self.j = self.clock(), 0     # a new schedule: no catch-up for the pause
             elif st != Stat.RUNNING:
@@ -275,11 +303,7 @@ class Stepper:
         self.enter_real_time()
         signal.signal(signal.SIGTERM, self._on_term)
         signal.signal(signal.SIGINT, signal.SIG_IGN)   # the terminal's Ctrl-C is the node's to handle
-        self.write(0, 0.0, 0.0, 0, self.fins0)
-        self.status = S.Status.PAUSED if cfg.start_paused else S.Status.RUNNING
-        ctl[S.STATUS] = self.status
-        self.t0 = self.clock()
-        ctl[S.RUN_START_NS] = self.t0
+        self.start()
         ppid = cfg.parent_pid or os.getppid()
         next_check = self.t0
         exit_code = 0
@@ -292,24 +316,13 @@ class Stepper:
         while True:
             req = ctl[S.REQ_SEQ]
             if req != ctl[S.ACK_SEQ]:
-                t_req = clock()
                 if wake is not None:
                     wake.drain()
-                op, arg = int(ctl[S.REQ_OP]), int(ctl[S.REQ_ARG])
-                if op == S.Op.EXIT:
-                    ctl[S.STATUS] = self.status
-                    ctl[S.ACK_RES] = 0
-                    ctl[S.ACK_SEQ] = req
-                    if sh.ack is not None:
-                        sh.ack.poke()
-                    break
-                res = self.handle(op, arg)
-                ctl[S.STATUS] = self.status
-                ctl[S.ACK_RES] = res
-                ctl[S.SERVE_NS] = clock() - t_req
-                ctl[S.ACK_SEQ] = req
+                op = self.serve(int(req))
                 if sh.ack is not None:
                     sh.ack.poke()
+                if op == S.Op.EXIT:
+                    break
             if self.stop:
                 break
             now = clock()

@@ -12,16 +12,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 from . import shm as S
 from .loop import StepperConfig, run_stepper
 from .spawn import StepperProcess, Wake, spawn_stepper
 
-__all__ = ["StepperProcess", "spawn_stepper", "start_stepper", "wait_ready", "warm_kernels", "main"]
+__all__ = ["StepperProcess", "spawn_stepper", "start_stepper", "wait_ready", "load_kernels", "compiled_spec",
+           "warm_kernels", "main"]
 
 
 def start_stepper(cfg: StepperConfig, python: str | None = None, stderr: Any = None) -> StepperProcess:
@@ -31,7 +31,11 @@ def start_stepper(cfg: StepperConfig, python: str | None = None, stderr: Any = N
     return sp
 
 
-def wait_ready(shared: S.SharedSim, proc: StepperProcess | subprocess.Popen,
+class _Polled(Protocol):
+    def poll(self) -> int | None: ...
+
+
+def wait_ready(shared: S.SharedSim, proc: _Polled,
                timeout_s: float = 60.0, cancel: Callable[[], bool] | None = None) -> None:
     """Wait until the stepper wrote its first record; raise with its exit status if it died, and
     RuntimeError at once when ``cancel()`` turns true (the node was asked to stop meanwhile)."""
@@ -44,6 +48,27 @@ def wait_ready(shared: S.SharedSim, proc: StepperProcess | subprocess.Popen,
         if time.monotonic() > end:
             raise TimeoutError(f"stepper not ready after {timeout_s} s")
         time.sleep(0.002)
+
+
+def load_kernels() -> bool:
+    """Load this host's ahead-of-time build of the kernels (util/aot.py: no numba), else say so
+    on stderr and load numba's (warm_kernels); returns whether the build serves."""
+    from ..util.aot import aot_path, load_aot
+    if load_aot() is not None:
+        return True
+    from ..util.jit import jit_available
+    if jit_available():
+        print(f"stepper: no ahead-of-time build of the kernels for this host ({aot_path().parent.name}): "
+              "numba's JIT starts them (~1.5 s more); `python -m hsv_rom_sim.sim.aot_build` builds "
+              "them once", file=sys.stderr, flush=True)
+    warm_kernels()
+    return False
+
+
+def compiled_spec(spec: dict[str, Any], aot: bool) -> dict[str, Any]:
+    """The dynamics spec the stepper loads: the ahead-of-time build's rate where it serves and
+    the spec leaves ``compiled`` open."""
+    return {**spec, "compiled": "aot"} if aot and spec.get("compiled") is None else spec
 
 
 def warm_kernels() -> None:
@@ -93,17 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--ack-fd", type=int, help="write end of the acknowledgement pipe")
     ap.add_argument("--no-warm", action="store_true", help="do not load the compiled step early")
     a = ap.parse_args(argv)
-    aot = False
-    if not a.no_warm:
-        from ..util.aot import aot_path, load_aot
-        aot = load_aot() is not None       # built ahead of time: the first step without numba
-        if not aot:
-            from ..util.jit import jit_available
-            if jit_available():
-                print(f"stepper: no ahead-of-time build of the kernels for this host ({aot_path().parent.name}): "
-                      "numba's JIT starts them (~1.5 s more); `python -m hsv_rom_sim.sim.aot_build` builds "
-                      "them once", file=sys.stderr, flush=True)
-            warm_kernels()
+    aot = False if a.no_warm else load_kernels()
     # the shipped default model, built while the node sets itself up (its configuration comes
     # ~0.6 s later on a 2-core host): taken when the configuration names that model, else unused
     early = _default_dynamics() if aot else None
@@ -119,7 +134,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = StepperConfig(**json.loads(raw))
     wake = Wake(a.wake_fd, None) if a.wake_fd is not None else None
     ack = Wake(None, a.ack_fd) if a.ack_fd is not None else None
-    if aot and cfg.dynamics.get("compiled") is None:
-        cfg.dynamics = {**cfg.dynamics, "compiled": "aot"}
+    cfg.dynamics = compiled_spec(cfg.dynamics, aot)
     dyn = early[1] if early is not None and _same_dynamics(cfg.dynamics, early[0]) else None
     return run_stepper(cfg, wake, ack, dyn)

@@ -20,7 +20,8 @@ One ``multiprocessing.shared_memory`` block holds:
 
 Control requests wake a stepper that waits (paused) through a pipe, and the stepper's
 acknowledgement wakes the node through another (:class:`Wake`), so a lockstep round trip costs
-two pipe wake-ups (~20 us each), not a polling period. Blocks are named
+two pipe wake-ups (~20 us each), not a polling period; a stepper in the node's own process
+(realtime/inline.py, lockstep runs) serves each request within the call (``serve``). Blocks are named
 ``hsv_rom_sim_<creator pid>_<random>`` and kept out of Python's resource tracker (it would print
 "leaked shared_memory objects" when a node dies by SIGKILL): the owner unlinks at close, an
 orphaned stepper unlinks its dead node's block, and :func:`sweep_stale_blocks` the rest.
@@ -31,7 +32,7 @@ import os
 import time
 from dataclasses import dataclass
 from multiprocessing import shared_memory
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -199,11 +200,13 @@ class SharedSim:
     """One side of the shared block (the node creates it; the stepper attaches).
 
     ``wake``/``ack``: the :class:`Wake` pipes (node -> stepper, stepper -> node); without them
-    requests are polled.
+    requests are polled. ``serve``: a stepper in this process (realtime/inline.py), called with
+    each request's sequence once it is written: it serves and acknowledges it at once.
     """
 
     def __init__(self, layout: Layout, name: str | None = None, create: bool = True,
-                 wake: Wake | None = None, ack: Wake | None = None) -> None:
+                 wake: Wake | None = None, ack: Wake | None = None,
+                 serve: Callable[[int], Any] | None = None) -> None:
         self.layout = layout
         if create:
             sweep_stale_blocks()
@@ -215,7 +218,7 @@ class SharedSim:
             self.shm = shared_memory.SharedMemory(name=name, create=False)
             _untrack(self.shm)
         self.owner = create
-        self.wake, self.ack = wake, ack
+        self.wake, self.ack, self.serve = wake, ack, serve
         v = layout.views(self._buf())
         self.ctl, self.ring_seq, self.env, self.cmd, self.ring = (
             v["ctl"], v["ring_seq"], v["env"], v["cmd"], v["ring"])
@@ -265,7 +268,9 @@ class SharedSim:
         ctl[REQ_OP] = op
         ctl[REQ_ARG] = arg
         ctl[REQ_SEQ] = self._req
-        if self.wake is not None:
+        if self.serve is not None:
+            self.serve(self._req)                # in this process: acknowledged on return
+        elif self.wake is not None:
             self.wake.poke()
         end = time.monotonic() + timeout_s
         spins = 0

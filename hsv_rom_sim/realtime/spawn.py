@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 from dataclasses import asdict
-from typing import Any
+from typing import Any, Callable
 
 __all__ = ["Wake", "StepperProcess", "spawn_stepper"]
 
@@ -92,6 +92,9 @@ class Wake:
 class StepperProcess:
     """A started stepping process (standing by until :meth:`configure`)."""
 
+    #: requests reach it through the wake pipe (realtime/inline.py serves them in the caller)
+    serve: Callable[[int], Any] | None = None
+
     def __init__(self, proc: subprocess.Popen, wake: Wake, ack: Wake) -> None:
         self.proc, self.wake, self.ack = proc, wake, ack
         self.configured = False
@@ -114,17 +117,18 @@ class StepperProcess:
             pass                              # it died: wait_ready reports the exit code
         self.configured = True
 
-    def dismiss(self) -> None:
-        """End a stepper that was never configured (the node stops during start-up): end of file
-        on its stdin ends it once it reads it, i.e. after loading the compiled step (up to seconds
-        on a busy host), so one that has not gone within 0.2 s gets SIGTERM: standing by, it holds
-        nothing (no shared memory; numba writes its cache files whole, by rename)."""
+    def dismiss(self, wait_s: float = 0.2) -> None:
+        """End a stepper that was never configured (the node stops during start-up, or steps in
+        its own process): end of file on its stdin ends it once it reads it, i.e. after loading
+        the compiled step (up to seconds on a busy host), so one that has not gone within
+        ``wait_s`` gets SIGTERM: standing by, it holds nothing (no shared memory; numba writes
+        its cache files whole, by rename)."""
         if self.proc.stdin is not None and not self.proc.stdin.closed:
             try:
                 self.proc.stdin.close()
             except OSError:
                 pass
-        self._end(first_wait_s=0.2)
+        self._end(first_wait_s=wait_s)
         self.close_pipes()
 
     def _end(self, first_wait_s: float) -> None:

@@ -26,8 +26,9 @@ Services: ``~/reset`` (std_srvs/Trigger: back to the initial condition at t = 0,
 initial fins, every counter on /diagnostics restarts; a paused node stays paused), ``~/pause``
 (std_srvs/SetBool: the reply gives the time of the step the stepper stopped at), ``~/step``
 (std_srvs/Trigger: one step while paused; the new state is published before the response).
-``step_on_command: true`` is lockstep driven by the controller: the node runs paused and every
-accepted fin command advances exactly one step, its state published at once.
+``step_on_command: true`` is lockstep driven by the controller: every accepted fin command advances
+exactly one step, its state published at once; never in real time (``~/pause`` false is refused), so
+the steps are taken in this process (realtime/inline.py: the same stepper, no process wake-ups).
 
 Parameters: hsv_rom_sim/sim/config.py (``PARAMETERS``), documented in config/sim.yaml; each is
 declared with its type, range and description, read-only unless it may change at run time. An
@@ -70,6 +71,7 @@ from std_srvs.srv import SetBool, Trigger  # noqa: E402
 from ..bag.cdr import cdr_bytes  # noqa: E402
 from ..frames import RIGID_STATE_NAMES as RIGID  # noqa: E402
 from ..realtime import shm as S  # noqa: E402
+from ..realtime.inline import InlineStepper, stepper_for  # noqa: E402
 from ..realtime.process import wait_ready  # noqa: E402
 from ..realtime.spawn import StepperProcess, spawn_stepper  # noqa: E402
 from .entry import init_rclpy, quiet_signals, stop_requested  # noqa: E402
@@ -111,7 +113,7 @@ class SimNode(SimServices, Node):
         self.done = Future()
         self._closed = False
         self._send_lock = threading.Lock()
-        self.proc: StepperProcess | None = stepper
+        self.proc: StepperProcess | InlineStepper | None = stepper
         self.shared: S.SharedSim | None = None
         self.recorder: Recorder | None = None
         try:
@@ -198,11 +200,9 @@ class SimNode(SimServices, Node):
 
     def _start_stepper(self) -> None:
         cfg = self.cfg
-        lay = S.Layout(n=len(self.state_names), m=len(self.input_names), d=self.envelope.dim,
-                       ring_size=8192)
-        if self.proc is None:
-            self.proc = spawn_stepper()
-        self.shared = S.SharedSim(lay, wake=self.proc.wake, ack=self.proc.ack)
+        lay = S.Layout(n=len(self.state_names), m=len(self.input_names), d=self.envelope.dim, ring_size=8192)
+        self.proc = stepper_for(cfg.step_on_command, self.proc)     # lockstep: in this process
+        self.shared = S.SharedSim(lay, wake=self.proc.wake, ack=self.proc.ack, serve=self.proc.serve)
         self.shared.write_command(self.gate.cmd)
         self.proc.configure(self.run.stepper_config(cfg, self.shared.name, lay, dynamics_spec(cfg)))
         try:

@@ -1,8 +1,8 @@
 """sim_node's services and step requests (``~/step``, ``~/step_n``, ``~/pause``, ``~/reset``).
 
-A mixin of :class:`hsv_rom_sim.ros.sim_node.SimNode`: each request goes to the stepping process
-through the shared block and the reply says what happened; the states it produced are published
-before the reply.
+A mixin of :class:`hsv_rom_sim.ros.sim_node.SimNode`: each request goes to the stepper (its
+process, or with ``step_on_command`` the node's own: realtime/inline.py) through the shared
+block and the reply says what happened; the states it produced are published before the reply.
 """
 from __future__ import annotations
 
@@ -90,6 +90,11 @@ class SimServices:
         st = self.shared.status
         if st in (S.Status.STOPPED, S.Status.FINISHED):
             res.success, res.message = False, f"the run has ended ({S.Status.NAMES[st]}); ~/reset first"
+            return res
+        if not req.data and self.cfg.step_on_command:
+            res.success = False
+            res.message = ("step_on_command is true: the run advances only by fin commands, ~/step and "
+                           "~/step_n (lockstep, stepped in this process), never in real time")
             return res
         try:
             self.shared.request(S.Op.PAUSE if req.data else S.Op.RESUME)

@@ -71,7 +71,8 @@ PARAMETERS: tuple[Param, ...] = (
        "deflections about the trim fins [rad] (0 holds trim)", choices=FIN_CMD_MODES,
        fixed_why="command publishers expect one meaning of fin_cmd per run"),
     _p("step_on_command", "bool", False, "lockstep driven by the controller: each accepted fin "
-       "command advances exactly one step (the node runs paused)",
+       "command advances exactly one step, stepped in the node's process (never in real time: "
+       "~/pause false is refused)",
        fixed_why="it fixes how sim time advances for the whole run"),
     _p("fin_position_limit_deg", "float", 20.0, "fin deflection limit |fin| [deg]; 0 = none",
        lo=0.0, hi=90.0, unit="deg", runtime=True),

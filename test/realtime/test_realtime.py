@@ -11,6 +11,7 @@ import pytest
 
 from hsv_rom_sim.plants.chain import SpringMassChain
 from hsv_rom_sim.realtime import loop as L, process as P, sched, shm as S
+from hsv_rom_sim.realtime.inline import InlineStepper
 from hsv_rom_sim.sim.actuator import FinActuator
 from hsv_rom_sim.sim.dynamics import PlantDynamics
 from hsv_rom_sim.sim.envelope import Envelope
@@ -23,17 +24,23 @@ X0 = np.zeros(6)
 X0[2] = 0.4
 
 
-def _start(dt=0.002, rtf=1.0, paused=True, catch=250, actuator=None, policy="warn", x0=X0, log="",
-           ring=2048):
+def _config(dt=0.002, rtf=1.0, paused=True, catch=250, actuator=None, policy="warn", x0=X0, log="",
+            ring=2048, dynamics=None, serve=None):
+    """A new block (its command 0) and the stepper configuration for it."""
     lay = S.Layout(n=6, m=1, d=ENV.dim, ring_size=ring)
-    sh = S.SharedSim(lay)
+    sh = S.SharedSim(lay, serve=serve)
     sh.write_command([0.0])
+    dynamics = dynamics or {"kind": "plant", "plant": PLANT.spec(), "envelope_box": DYN.box.to_dict()}
     cfg = L.StepperConfig(shm_name=sh.name, layout=dict(n=6, m=1, d=ENV.dim, ring_size=ring),
-                          dynamics={"kind": "plant", "plant": PLANT.spec(), "envelope_box": DYN.box.to_dict()},
-                          dt=dt, real_time_factor=rtf,
+                          dynamics=dynamics, dt=dt, real_time_factor=rtf,
                           x0=list(x0), fins0=[0.0], actuator=(actuator or FinActuator()).to_dict(),
                           envelope_policy=policy, max_catchup_steps=catch, start_paused=paused,
                           timing_log=log)
+    return sh, cfg
+
+
+def _start(**kw):
+    sh, cfg = _config(**kw)
     proc = P.start_stepper(cfg)
     sh.connect(proc)
     P.wait_ready(sh, proc, timeout_s=60)
@@ -76,6 +83,59 @@ def test_lockstep_is_bit_identical_to_offline():
         assert sh.request(S.Op.STEP) == -1              # not paused: refused
     finally:
         _stop(sh, proc)
+
+
+def test_an_in_process_stepper_takes_the_steps_of_the_process_bit_for_bit():
+    """realtime/inline.py (sim_node's step_on_command): the same records as the stepping
+    process for the same requests, served by the request itself; no real time (RESUME -4)."""
+    act = FinActuator(position_limit_rad=0.8, rate_limit_rad_s=50.0, time_constant_s=0.01)
+    cmds = np.random.default_rng(4).uniform(-1, 1, (40, 1))
+    sh_p, proc = _start(actuator=act)
+    inline = InlineStepper()
+    sh_i, cfg = _config(actuator=act, serve=inline.serve)
+    inline.configure(cfg)
+    try:
+        P.wait_ready(sh_i, inline, timeout_s=5)
+        assert sh_i.status == S.Status.PAUSED and inline.poll() is None
+        assert int(sh_i.ctl[S.PID]) == os.getpid()
+        for c in cmds:
+            for sh in (sh_p, sh_i):
+                sh.write_command(c)
+                assert sh.request(S.Op.STEP) == 0
+        assert sh_i.request(S.Op.STEP, 5) == 0                   # several steps in one request
+        assert sh_p.request(S.Op.STEP, 5) == 0
+        assert sh_i.serve_s > 0
+        rp, ri = sh_p.drain(), sh_i.drain()
+        assert ri.shape == rp.shape == (46, sh_i.layout.width)
+        for col in ("x", "fins", "fin_rate", "cmd", "xdot"):
+            np.testing.assert_array_equal(ri[:, sh_i.cols[col]], rp[:, sh_p.cols[col]], err_msg=col)
+        np.testing.assert_array_equal(ri[:, S.C_T], rp[:, S.C_T])
+        assert sh_i.request(S.Op.RESUME) == -4 and sh_i.status == S.Status.PAUSED
+        sh_i.request(S.Op.RESET, 1)
+        r = sh_i.drain()
+        assert r.shape[0] == 1 and r[0, S.C_K] == 0 and r[0, S.C_EPOCH] == 1
+        np.testing.assert_array_equal(r[0, sh_i.cols["x"]], X0)
+    finally:
+        _stop(sh_p, proc)
+        inline.shutdown(sh_i)
+    assert inline.poll() == 0
+    with pytest.raises(S.StepperGone):
+        sh_i.request(S.Op.STEP)
+    sh_i.close()
+
+
+def test_an_in_process_stepper_that_cannot_start_reports_as_the_process_does(capfd):
+    inline = InlineStepper()
+    sh, cfg = _config(dynamics={"kind": "rom", "model_path": "/nonexistent/model.npz"}, serve=inline.serve)
+    try:
+        inline.configure(cfg)
+        assert inline.poll() == 2 and sh.status == S.Status.ERROR
+        with pytest.raises(RuntimeError, match="exit code 2"):
+            P.wait_ready(sh, inline, timeout_s=5)
+        assert "stepper: cannot start" in capfd.readouterr().err
+    finally:
+        inline.shutdown(sh)
+        sh.close()
 
 
 def test_real_time_pacing_and_catch_up_after_a_stall():

@@ -197,7 +197,8 @@ def test_a_nominal_run_is_quiet_and_lists_what_is_not_checked():
 
 def test_trim_offset_zero_holds_trim_on_the_plant():
     """fin_cmd_mode trim_offset: a command of 0 is the trim fins exactly; the reference plant
-    (exact at its trim) then stays at the trim for 5 s (x advances at the ground speed)."""
+    (exact at its trim) then stays at the trim for 5 s (x advances at the ground speed). The
+    lockstep node (step_on_command, stepped in its own process) refuses to run in real time."""
     lis = Listener("trim")
     lis.listen("/odom", Odometry)
     lis.listen("/fin_state", JointState)
@@ -214,6 +215,9 @@ def test_trim_offset_zero_holds_trim_on_the_plant():
             pub.publish(Float64MultiArray(data=[0.0] * 4))
             lis.wait_for(lambda: len(lis.messages("/odom")) > n, 20, f"the state of step {k + 1}")
         assert abs(stamp(lis.messages("/odom")[-1]) - 5.0) < 1e-9
+        r = lis.call(SetBool, "/sim_node/pause", SetBool.Request(data=False))
+        assert not r.success and "step_on_command" in r.message, r.message
+        assert lis.call(SetBool, "/sim_node/pause", SetBool.Request(data=True)).success
     finally:
         rc, out = stop_node(p)
         lis.close()
