@@ -71,10 +71,12 @@ class InlineStepper:
         return self.returncode
 
     def shutdown(self, shared: Any) -> None:
-        """End the run: the stepper stops serving and leaves the block (the node unlinks it)."""
+        """End the run: the stepper writes its timing log (``timing_log``), stops serving and
+        leaves the block (the node unlinks it)."""
         if self.shared is not None:
             if self.shared.ctl is not None and self.stepper is not None:
                 self.shared.ctl[S.STATUS] = S.Status.EXITED
+                self.stepper.write_log()
             self.shared.close()
         self.stepper = None
         if self.returncode is None:

@@ -366,13 +366,14 @@ class Stepper:
                 self.status = S.Status.FINISHED
                 ctl[S.STATUS] = self.status
         ctl[S.STATUS] = S.Status.EXITED
-        self._write_log()
+        self.write_log()
         return exit_code
 
     def _on_term(self, signum: int, frame: Any) -> None:
         self.stop = True
 
-    def _write_log(self) -> None:
+    def write_log(self) -> None:
+        """The per-step timings to ``cfg.timing_log`` (.npz), if asked for: at the end of the run."""
         if self.log is None:
             return
         lg, ctl = self.log[:self.log_n], self.shared.ctl

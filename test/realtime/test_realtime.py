@@ -85,14 +85,16 @@ def test_lockstep_is_bit_identical_to_offline():
         _stop(sh, proc)
 
 
-def test_an_in_process_stepper_takes_the_steps_of_the_process_bit_for_bit():
+def test_an_in_process_stepper_takes_the_steps_of_the_process_bit_for_bit(tmp_path):
     """realtime/inline.py (sim_node's step_on_command): the same records as the stepping
-    process for the same requests, served by the request itself; no real time (RESUME -4)."""
+    process for the same requests, served by the request itself; no real time (RESUME -4);
+    its timing log written at the end, as the process writes it."""
     act = FinActuator(position_limit_rad=0.8, rate_limit_rad_s=50.0, time_constant_s=0.01)
     cmds = np.random.default_rng(4).uniform(-1, 1, (40, 1))
     sh_p, proc = _start(actuator=act)
     inline = InlineStepper()
-    sh_i, cfg = _config(actuator=act, serve=inline.serve)
+    log = tmp_path / "inline_timing.npz"
+    sh_i, cfg = _config(actuator=act, serve=inline.serve, log=str(log))
     inline.configure(cfg)
     try:
         P.wait_ready(sh_i, inline, timeout_s=5)
@@ -119,6 +121,8 @@ def test_an_in_process_stepper_takes_the_steps_of_the_process_bit_for_bit():
         _stop(sh_p, proc)
         inline.shutdown(sh_i)
     assert inline.poll() == 0
+    d = np.load(log)
+    assert d["k"].tolist() == list(range(1, 46)) and d["step_us"].size == 45
     with pytest.raises(S.StepperGone):
         sh_i.request(S.Op.STEP)
     sh_i.close()
