@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import sys
+import traceback
 from typing import Any
 
 from . import shm as S
@@ -62,10 +63,20 @@ class InlineStepper:
         self.stepper = st
 
     def serve(self, req: int) -> None:
-        """Serve request ``req`` now (SharedSim.request's ``serve``)."""
+        """Serve request ``req`` now (SharedSim.request's ``serve``). A stepper that fails ends
+        as a failed process does: its traceback on stderr, ``ctl[STATUS]`` ERROR, exit code 1,
+        and this request and every later one raise StepperGone."""
         if self.stepper is None:
             raise S.StepperGone("the in-process stepper is not running")
-        self.stepper.serve(req)
+        try:
+            self.stepper.serve(req)
+        except Exception as exc:
+            traceback.print_exc(file=sys.stderr)
+            self.stepper = None
+            self.returncode = 1
+            if self.shared is not None and self.shared.ctl is not None:
+                self.shared.ctl[S.STATUS] = S.Status.ERROR
+            raise S.StepperGone(f"the in-process stepper failed: {exc!r}") from exc
 
     def poll(self) -> int | None:
         return self.returncode

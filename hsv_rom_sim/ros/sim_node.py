@@ -381,7 +381,7 @@ class SimNode(SimServices, Node):
         if v.warning:
             self.get_logger().warning(v.warning)
         if self.cfg.step_on_command:
-            self._step(1)
+            self._step_on_command()
 
     # ------------------------------------------------------------------ states out
     def _publish_record(self, row: np.ndarray) -> None:

@@ -53,6 +53,14 @@ class SimServices:
             self._status_changed(st)
         return r
 
+    def _step_on_command(self) -> None:
+        """The step of an accepted fin command (``step_on_command``). A stepper that has gone
+        (StepperGone, a TimeoutError) is logged here; the publish timer then ends the run (exit 4)."""
+        try:
+            self._step(1)
+        except TimeoutError as exc:
+            self.get_logger().error(f"step not taken: {exc}", throttle_duration_sec=1.0)
+
     def _on_step(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         assert self.shared is not None
         st = self.shared.status

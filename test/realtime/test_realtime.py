@@ -128,6 +128,29 @@ def test_an_in_process_stepper_takes_the_steps_of_the_process_bit_for_bit(tmp_pa
     sh_i.close()
 
 
+def test_an_in_process_stepper_that_fails_ends_as_a_failed_process(capfd):
+    inline = InlineStepper()
+    sh, cfg = _config(serve=inline.serve)
+    inline.configure(cfg)
+    try:
+        assert sh.request(S.Op.STEP) == 0
+        assert inline.stepper is not None
+
+        def broken(op, arg):
+            raise FloatingPointError("injected")
+        inline.stepper.handle = broken
+        with pytest.raises(S.StepperGone, match="injected"):
+            sh.request(S.Op.STEP)
+        assert inline.poll() == 1 and sh.status == S.Status.ERROR
+        assert "FloatingPointError: injected" in capfd.readouterr().err
+        with pytest.raises(S.StepperGone):
+            sh.request(S.Op.STEP)
+    finally:
+        inline.shutdown(sh)
+        sh.close()
+    assert inline.poll() == 1
+
+
 def test_an_in_process_stepper_that_cannot_start_reports_as_the_process_does(capfd):
     inline = InlineStepper()
     sh, cfg = _config(dynamics={"kind": "rom", "model_path": "/nonexistent/model.npz"}, serve=inline.serve)
