@@ -2,8 +2,9 @@
 
 A lockstep run never paces to the wall clock: every step is a request (a fin command, ``~/step``,
 ``~/step_n``), so a stepping process of its own buys no timing and costs, per step, two pipe
-wake-ups and a stepper whose caches went cold while it slept (on a 2-core host ~225 us of a
-~0.6-ms step: the request's round trip, of which the step itself 12 us when warm).
+wake-ups and a stepper whose caches went cold while it slept (on a 2-core host the request took
+224-256 us of a 0.58-0.72-ms fin-command callback, 54-72 us in this process; the step itself
+takes 12 us when warm: docs/architecture.md, Lockstep).
 :class:`InlineStepper` runs the same :class:`~hsv_rom_sim.realtime.loop.Stepper` (the same fixed
 step, ring records, envelope table and counters, the same kernels: the ahead-of-time build or
 numba's) on the shared block, and :meth:`SharedSim.request` serves each request by calling it
@@ -38,10 +39,6 @@ class InlineStepper:
         self.configured = False
         self.returncode: int | None = None
 
-    @property
-    def pid(self) -> int:
-        return os.getpid()
-
     def configure(self, cfg: StepperConfig) -> None:
         """Attach to the block, load the compiled dynamics and write record 0, as the stepping
         process does (realtime/process.py, loop.run_stepper). A failure is reported as the
@@ -53,7 +50,7 @@ class InlineStepper:
         sh.ctl[S.PID] = os.getpid()
         try:
             st = Stepper(cfg, sh, load_dynamics(compiled_spec(cfg.dynamics, load_kernels())))
-        except Exception as exc:   # noqa: BLE001 - reported, as the process reports it
+        except Exception as exc:   # reported, as the process reports it
             print(f"stepper: cannot start: {exc}", file=sys.stderr, flush=True)
             sh.ctl[S.STATUS] = S.Status.ERROR
             self.returncode = 2
@@ -94,13 +91,11 @@ class InlineStepper:
             self.returncode = 0
 
     def dismiss(self, wait_s: float = 0.0) -> None:
+        """End it unconfigured or not (StepperProcess' surface; nothing to wait for)."""
         self.shutdown(None)
 
     def close_pipes(self) -> None:
         """No pipes (StepperProcess' surface)."""
-
-    def wait(self, timeout: float | None = None) -> int:
-        return 0 if self.returncode is None else self.returncode
 
 
 def stepper_for(lockstep: bool, early: StepperProcess | InlineStepper | None) -> StepperProcess | InlineStepper:
