@@ -448,7 +448,7 @@ class SimNode(SimServices, Node):
         if st != self._status_seen:
             self._status_changed(st)
         if self.proc.poll() is not None and not self._closed:
-            self.get_logger().error(f"the stepping process exited (code {self.proc.returncode})")
+            self.get_logger().error(f"the stepper exited (code {self.proc.returncode})")
             self._finish(4)
 
     def _status_changed(self, st: int) -> None:

@@ -251,3 +251,37 @@ def test_a_killed_node_loses_at_most_about_a_second_of_the_bag(tmp_path):
         assert np.all(np.diff(stamps) > 0)
     finally:
         lis.close()
+
+
+@pytest.mark.ros
+def test_a_lockstep_stepper_that_fails_ends_the_run_as_a_failed_process_does():
+    """step_on_command steps in the node's process (realtime/inline.py): a plant that raises
+    mid-run ends the node as a failed stepping process does, with its traceback and exit code 4,
+    the states before the failure published."""
+    import os
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
+    lis = Listener("failing_lockstep")
+    lis.listen("/odom", Odometry)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(REPO / "test" / "support"), os.environ.get("PYTHONPATH", "")) if p))
+    p = start_node(REFERENCE + ["reference_plant:=plants_for_tests:FinLimitedIC3X",
+                                "plant_modules:=['plants_for_tests']", "fin_cmd_mode:=trim_offset",
+                                "step_on_command:=true"], ns=lis.ns, env=env)
+    try:
+        pub = lis.publisher(Float64MultiArray, "/fin_cmd")
+        lis.wait_for(lambda: pub.get_subscription_count() > 0, 90, "sim_node")
+        for k in range(3):                                   # trim: three steps
+            n = len(lis.messages("/odom"))
+            pub.publish(Float64MultiArray(data=[0.0] * 4))
+            lis.wait_for(lambda: len(lis.messages("/odom")) > n, 20, f"the state of step {k + 1}")
+        for _ in range(5):                                   # fins towards trim + 0.1 rad: it raises
+            pub.publish(Float64MultiArray(data=[0.1] * 4))
+        p.wait(30)
+    finally:
+        rc, out = stop_node(p)
+        lis.close()
+    assert rc == 4, out[-3000:]
+    assert "RuntimeError: injected plant failure" in out, out[-3000:]
+    assert "the stepper exited (code 1)" in out, out[-3000:]
+    assert len([m for m in lis.messages("/odom") if m.header.stamp.nanosec or m.header.stamp.sec]) >= 3

@@ -4,6 +4,7 @@ import time
 import numpy as np
 
 from hsv_rom_sim.plants.chain import SpringMassChain
+from hsv_rom_sim.plants.ic3x.plant import IC3XPlant
 
 
 class SlowChain(SpringMassChain):
@@ -61,3 +62,14 @@ def random_vehicles(n: int, seed: int, n_loads: int = 8):
                              cg_offset_m=0.02 * rng.standard_normal((n, 3)),
                              coeff_scale=1 + 0.05 * rng.standard_normal((n, n_loads)),
                              coeff_bias=1e-4 * rng.standard_normal((n, n_loads)))
+
+
+class FinLimitedIC3X(IC3XPlant):
+    """The IC3X plant, raising once any fin passes ``fail_above_rad`` (trim 0.26 rad; a plant that breaks mid-run)."""
+
+    fail_above_rad = 0.3
+
+    def f(self, X, U):
+        if np.any(np.abs(np.real(U)) > self.fail_above_rad):
+            raise RuntimeError("injected plant failure: a fin passed 0.3 rad")
+        return super().f(X, U)
