@@ -12,11 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from node_harness import Listener, shipped_model_exists, start_node, stop_node
+from node_harness import Listener, diag, shipped_model_exists, start_node, stop_node
 
 
 RATE_HZ = 200.0
@@ -36,15 +37,17 @@ def _fly_lockstep(tmp_path, plant: str, name: str) -> list:
     params = [f"plant:={plant}", "start_paused:=true", "record:=true", f"bag_directory:={tmp_path}",
               f"bag_name:={name}", f"step_rate_hz:={RATE_HZ}", f"publish_rate_hz:={RATE_HZ}",
               "fin_position_limit_deg:=0.0", "fin_rate_limit_deg_s:=0.0", "fin_time_constant_s:=0.0",
-              "envelope_policy:=warn", "publish_clock:=false"]
+              "envelope_policy:=warn", "publish_clock:=false", "diagnostics_rate_hz:=100.0"]
     lis = Listener(f"compare_{name}")
     lis.listen("/odom", Odometry)
+    lis.listen("/diagnostics", DiagnosticArray)
     pub = lis.publisher(Float64MultiArray, "/fin_cmd", lis.qos)
     proc = start_node(params, ns=lis.ns)
     try:
         lis.client(Trigger, "/sim_node/step", timeout=90)
         lis.wait_for(lambda: pub.get_subscription_count() > 0, 30, "fin_cmd subscription")
         last = u0.copy()
+        sent = 0
         for k in range(K):
             cmd = sched(k * DT)
             if not np.array_equal(cmd, last):
@@ -52,6 +55,11 @@ def _fly_lockstep(tmp_path, plant: str, name: str) -> list:
                 m.data = [float(c) for c in cmd]
                 pub.publish(m)
                 last = cmd
+                sent += 1
+                # a topic and a service are two DDS readers with no order between them, so the
+                # step waits until the node has taken the command (its /diagnostics count, 100 Hz)
+                lis.wait_for(lambda: diag(lis, "sim_node: commands")[1].get("accepted") == str(sent), 30,
+                             f"command {sent} taken")
             n0 = len(lis.messages("/odom"))
             res = lis.call(Trigger, "/sim_node/step", Trigger.Request(), 30)
             assert res.success, res.message
