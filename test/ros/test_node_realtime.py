@@ -1,6 +1,7 @@
 """sim_node in real time: parameters (file, flags, rejections), NED frames, envelope policies,
 duration, as-fast-as-possible, and a complete bag after SIGTERM."""
 import math
+import os
 import signal
 import time
 from pathlib import Path
@@ -258,7 +259,6 @@ def test_a_lockstep_stepper_that_fails_ends_the_run_as_a_failed_process_does():
     """step_on_command steps in the node's process (realtime/inline.py): a plant that raises
     mid-run ends the node as a failed stepping process does, with its traceback and exit code 4,
     the states before the failure published."""
-    import os
     from nav_msgs.msg import Odometry
     from std_msgs.msg import Float64MultiArray
     lis = Listener("failing_lockstep")
@@ -284,4 +284,4 @@ def test_a_lockstep_stepper_that_fails_ends_the_run_as_a_failed_process_does():
     assert rc == 4, out[-3000:]
     assert "RuntimeError: injected plant failure" in out, out[-3000:]
     assert "the stepper exited (code 1)" in out, out[-3000:]
-    assert len([m for m in lis.messages("/odom") if m.header.stamp.nanosec or m.header.stamp.sec]) >= 3
+    assert len([m for m in lis.messages("/odom") if _stamp(m) > 0]) >= 3

@@ -71,5 +71,5 @@ class FinLimitedIC3X(IC3XPlant):
 
     def f(self, X, U):
         if np.any(np.abs(np.real(U)) > self.fail_above_rad):
-            raise RuntimeError("injected plant failure: a fin passed 0.3 rad")
+            raise RuntimeError(f"injected plant failure: a fin passed {self.fail_above_rad} rad")
         return super().f(X, U)
