@@ -89,12 +89,15 @@ def test_real_time_ned_run_and_a_complete_bag_after_sigterm(tmp_path):
             lis.wait_for(lambda: len(lis.messages("/odom")) > 0 or p.poll() is not None, 90, "odometry")
             assert p.poll() is None, stop_node(p)[1][-3000:]
             time.sleep(1.0)           # past the start-up: the listener has taken what arrived at once
-            w0, n0 = time.monotonic(), len(lis.messages("/odom"))
-            t0 = _stamp(lis.messages("/odom")[-1])
+            sent = lis.sent_at("/odom")
+            n0, (w0, m0) = len(sent), sent[-1]
             time.sleep(3.0)
-            msgs = lis.messages("/odom")
-            t1, w1 = _stamp(msgs[-1]), time.monotonic()
-            # sim time follows the wall clock (publication latency and host pauses aside)
+            sent = lis.sent_at("/odom")
+            msgs = [m for _, m in sent]
+            w1, t0, t1 = sent[-1][0], _stamp(m0), _stamp(msgs[-1])
+            # sim time follows the wall clock: the node's send times of the two states (their DDS
+            # source stamps), not when this listener's thread got to them (host pauses aside)
+            assert w1 - w0 > 2.0, (w0, w1)
             assert abs((t1 - t0) - (w1 - w0)) < 0.3, (t1 - t0, w1 - w0)
             st = np.array([_stamp(m) for m in msgs[n0:]])
             assert np.all(np.diff(st) > 0)
