@@ -254,15 +254,12 @@ def compare(ref: dict[str, Any], rom: dict[str, Any], dyn: Any, model: str | Non
     """Eq. 16 of the ROM flight against the reference flight over their common steps; "moving"
     as in the suite (sim/suite_metrics.py), in the envelope the model file stores if it does."""
     from .metrics import normalized_error
-    from .rom.model_file import default_model_path, read_header
-    from .sim.suite_metrics import MOVING_HEADLINE, FlightEnvelope
+    from .sim.suite_metrics import model_envelope
+    from .sim.suite_metrics import moving as moving_of
     k, ir, im = np.intersect1d(ref["k"], rom["k"], return_indices=True)
     Xr, Xm = ref["x"][ir], rom["x"][im]
-    stored = read_header(model or default_model_path()).get("envelope")
-    env = (FlightEnvelope.from_stored(stored, dyn, 25000.0 - float(dyn.trim[0][8]), "model file")
-           if isinstance(stored, dict) and "flow" in stored else FlightEnvelope.about_trim(dyn))
-    widths = env.widths()
-    moving = np.abs(Xr - Xr[0]).max(axis=0) > MOVING_HEADLINE * widths
+    widths = model_envelope(model, dyn, "model file").widths()
+    moving = moving_of(Xr, widths)
     e16 = normalized_error(Xr, Xm)
     per = e16.max(axis=0)
     mv = [s for s, f in zip(STATE_NAMES, moving) if f]

@@ -3,7 +3,8 @@
   analyze info BAG [--json PATH]                       topics, types, counts, rates, duration, gaps
   analyze export BAG [-o DIR] [--format csv,npz]       aligned states, modes, fins, commands
   analyze compare A B [--json PATH] [--align ...]      eq. 16 error of B against reference A
-                                                       (B or A may be a .npz/.csv reference trace)
+                                                       (B or A may be a .npz/.csv reference trace),
+                                                       judged on the states that move [--model PATH]
   analyze plot BAG [BAG_B] [-o DIR]                    PNG figures, one per concern
   analyze report BAG [BAG_B] [-o DIR]                  markdown page: summary table + plots
   analyze recover BAG [-o DIR] [--json PATH]           salvage a truncated bag, say what was lost
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -68,8 +70,19 @@ def _compare(a: argparse.Namespace):
     ra = load_any(a.bag_a, overrides=ov)
     rb = load_any(a.bag_b, overrides=ov)
     states = [s.strip() for s in a.states.split(",")] if a.states else None
-    cmp = compare_traces(trace_of_run(ra), trace_of_run(rb), states=states, align=a.align)
+    cmp = compare_traces(trace_of_run(ra), trace_of_run(rb), states=states, align=a.align, **_judging(a))
     return ra, rb, cmp
+
+
+def _judging(a: argparse.Namespace) -> dict:
+    """compare_traces' widths (the states' envelope widths of ``--model``, default the shipped
+    model: the suite's rule, judge the states that move), or none with ``--all-states``."""
+    if a.all_states:
+        return {}
+    from ..sim.suite_metrics import model_envelope
+    env = model_envelope(a.model)
+    return {"widths": dict(zip(env.state_names, env.widths().tolist())), "moving_k": a.moving_k,
+            "widths_from": f"of {a.model or 'the shipped default model'} ({env.source})"}
 
 
 def cmd_compare(a: argparse.Namespace) -> int:
@@ -78,7 +91,7 @@ def cmd_compare(a: argparse.Namespace) -> int:
     if a.json:
         cmp.write_json(a.json)
     if a.fail_above is not None:
-        worst = max((s.max for s in cmp.states if s.max == s.max), default=0.0)
+        worst = cmp.worst_max()
         if worst > a.fail_above:
             print(f"max normalized error {worst:.4g} > --fail-above {a.fail_above}", file=sys.stderr)
             return 3
@@ -93,7 +106,8 @@ def cmd_plot(a: argparse.Namespace, report: bool = False) -> int:
     runs = [load_any(a.bag, overrides=ov)]
     if a.bag_b:
         runs.append(load_any(a.bag_b, overrides=ov))
-    cmp = compare_traces(trace_of_run(runs[0]), trace_of_run(runs[1]), align=a.align) if len(runs) == 2 else None
+    cmp = (compare_traces(trace_of_run(runs[0]), trace_of_run(runs[1]), align=a.align, **_judging(a))
+           if len(runs) == 2 else None)
     out = Path(a.output) if a.output else _default_out(a.bag, "report" if report else "plots")
     figs = plot_all(runs, out, cmp)
     if report:
@@ -116,6 +130,27 @@ def cmd_recover(a: argparse.Namespace) -> int:
     if a.json:
         Path(a.json).write_text(json.dumps(rep.to_dict(), indent=2), encoding="utf-8")
     return 0
+
+
+def _moving_k(text: str) -> float:
+    try:
+        k = float(text)
+    except ValueError:
+        k = math.nan
+    if not (0.0 < k < 1.0):
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), got {text!r}")
+    return k
+
+
+def _judging_args(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--model", metavar="PATH",
+                   help="the model file whose flight envelope gives each state's width (default: the shipped "
+                        "default model)")
+    s.add_argument("--moving-k", type=_moving_k, default=1e-3, metavar="K",
+                   help="a state is judged when its reference moves by more than K x its envelope width "
+                        "(default 1e-3, as the manoeuvre suite; in (0, 1))")
+    s.add_argument("--all-states", action="store_true",
+                   help="judge every state's eq. 16, also those that do not move (no widths)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -148,7 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="align the traces at their first samples (default) or use times as recorded")
         s.add_argument("--states", help="comma-separated state names (default: all 16 both have)")
         s.add_argument("--fail-above", type=float, metavar="E",
-                       help="exit 3 when any state's max normalized error exceeds E (e.g. 0.05)")
+                       help="exit 3 when a judged state's max normalized error exceeds E (e.g. 0.05)")
+        _judging_args(s)
         s.add_argument("--topic", action="append", metavar="ROLE=TOPIC", help=topic_help)
         s.set_defaults(func=cmd_compare)
 
@@ -160,6 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
         s.add_argument("-o", "--output", metavar="DIR",
                        help=f"output directory (default BAG_{'plots' if name == 'plot' else 'report'})")
         s.add_argument("--align", choices=("start", "absolute"), default="start")
+        _judging_args(s)
         s.add_argument("--topic", action="append", metavar="ROLE=TOPIC", help=topic_help)
         s.set_defaults(func=cmd_plot if name == "plot" else (lambda a: cmd_plot(a, report=True)))
 

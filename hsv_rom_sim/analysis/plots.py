@@ -110,6 +110,8 @@ def plot_errors(comparison: Any, path: Path) -> Path:
             ax.plot([s.t_max_s], [s.max * 100.0], "kv", ms=5, label=f"max {100 * s.max:.3g}%")
             ax.legend(loc="best", fontsize=7)
         ax.set_ylabel(f"{s.name} error [%]")
+        if s.moving is False:            # reported, not judged (analysis/compare.py)
+            ax.set_title("static: not judged", fontsize=7, color="0.4")
         ax.grid(True, alpha=0.3)
     for ax in axes.flat[len(names):]:
         ax.set_visible(False)

@@ -54,11 +54,21 @@ def write_report(out_dir: str | Path, infos: list[BagInfo | None], runs: list[An
                   "Normalized error |x_A - x_B| / max|x_A| per state (A is the reference); "
                   f"overlap {comparison.overlap_s[0]:.3f} .. {comparison.overlap_s[1]:.3f} s, "
                   f"{comparison.t.size} samples, align = {comparison.align}.", ""]
+        judged = comparison.widths_from is not None
         rows = [[s.name, s.unit, f"{100 * s.max:.4g}", f"{100 * s.mean:.4g}", f"{s.t_max_s:.4f}",
-                 f"{s.max_abs:.4g}"] for s in comparison.states]
+                 f"{s.max_abs:.4g}"] + ([f"{100 * s.range_norm:.4g}" if s.range_norm is not None else "-",
+                                         "static" if s.moving is False else "yes"] if judged else [])
+                for s in comparison.states]
         lines.append(_md_table(["state", "unit", "max error [%]", "mean error [%]", "t of max [s]",
-                                "max abs error [unit]"], rows))
+                                "max abs error [unit]"] + (["max error / width [%]", "judged"] if judged else []),
+                               rows))
         lines.append("")
+        if judged:
+            sm = comparison.summary()
+            lines.append(f"Judged: eq. 16 of the states whose reference moves by more than {comparison.moving_k:g} "
+                         f"x their envelope width (widths {comparison.widths_from}); worst "
+                         f"{sm['worst_state']} {100 * (sm['worst_max'] or 0.0):.4g} %.")
+            lines.append("")
         for n in comparison.notes:
             lines.append(f"- {n}")
         lines.append("")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -34,8 +35,8 @@ import numpy as np
 from ..metrics import normalized_error
 from ..util.units import DEG
 
-__all__ = ["FlightEnvelope", "flow_variables", "score", "MOVING_HEADLINE", "MOVING_STRICT",
-           "ETA_WIDTHS", "FLOW_NAMES", "envelope_samples"]
+__all__ = ["FlightEnvelope", "flow_variables", "score", "moving", "model_envelope", "MOVING_HEADLINE",
+           "MOVING_STRICT", "ETA_WIDTHS", "FLOW_NAMES", "envelope_samples"]
 
 MOVING_HEADLINE = 1e-3
 MOVING_STRICT = 1e-6
@@ -193,10 +194,9 @@ def score(x_ref: np.ndarray, fins_ref: np.ndarray, x_rom: np.ndarray, env: Fligh
                     "eq16_max": inf, "eq16_mean_strict": inf, "eq16_max_strict": inf,
                     "range_norm_max": inf, "eq16_max_state": None, "range_norm_state": None})
         return res
-    dev = np.abs(Xr - Xr[0]).max(axis=0)
     e16 = normalized_error(Xr, Xm)
-    head = _moving_metrics(e16, dev > MOVING_HEADLINE * widths, names)
-    strict = _moving_metrics(e16, dev > MOVING_STRICT * widths, names)
+    head = _moving_metrics(e16, moving(Xr, widths, MOVING_HEADLINE), names)
+    strict = _moving_metrics(e16, moving(Xr, widths, MOVING_STRICT), names)
     rn = np.abs(Xr - Xm).max(axis=0) / widths
     res.update({"rom_diverged": False, **head,
                 "eq16_mean_strict": strict["eq16_mean"], "eq16_max_strict": strict["eq16_max"],
@@ -204,6 +204,35 @@ def score(x_ref: np.ndarray, fins_ref: np.ndarray, x_rom: np.ndarray, env: Fligh
                 "range_norm_max": float(rn.max()), "range_norm_state": names[int(np.argmax(rn))],
                 "range_norm_per_state": {s: float(v) for s, v in zip(names, rn)}})
     return res
+
+
+def moving(x_ref: np.ndarray, widths: np.ndarray, k: float = MOVING_HEADLINE) -> np.ndarray:
+    """(n,) bool: the states whose reference trace ``x_ref`` (T, n) moves by more than ``k`` times
+    their envelope width ``widths`` (n,): max_t |x_ref(t) - x_ref(0)| > k width (module docstring)."""
+    x = np.asarray(x_ref, dtype=float)
+    return np.abs(x - x[0]).max(axis=0) > k * np.asarray(widths, dtype=float)
+
+
+def model_envelope(model: str | Path | None = None, dyn: Any = None, source: str | None = None) -> FlightEnvelope:
+    """The flight envelope a model file stores (an envelope-form model: :meth:`FlightEnvelope.from_stored`
+    about its trim), else the issue's envelope about its trim (:meth:`FlightEnvelope.about_trim`).
+    ``model``: the file (None: the shipped default model); ``dyn``: its dynamics if loaded already
+    (else loaded without compiling: only its trim and names are used)."""
+    from ..rom.model_file import default_model_path, read_header
+    from .dynamics import load_dynamics
+    path = Path(model) if model is not None else Path(default_model_path())
+    if dyn is None:
+        dyn = load_dynamics({"kind": "rom", "model_path": str(path), "compiled": False})
+    stored = read_header(path).get("envelope")
+    if isinstance(stored, dict) and "flow" in stored:
+        # the trim altitude h0 - z_trim places the stored altitude bounds (the widths do not use
+        # it); h0 the plant's (a reference plant's attribute, a ROM's plant spec), else the IC3X's
+        h0 = getattr(getattr(dyn, "plant", None), "altitude_m", None)
+        if h0 is None:
+            h0 = (getattr(dyn, "plant_spec", None) or {}).get("args", {}).get("altitude_m", 25000.0)
+        return FlightEnvelope.from_stored(stored, dyn, float(h0) - float(dyn.trim[0][8]),
+                                          source or f"stored in {path.name}")
+    return FlightEnvelope.about_trim(dyn)
 
 
 def envelope_samples(env: FlightEnvelope, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -5,6 +5,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("rclpy")
 
@@ -152,6 +154,89 @@ def test_compare_eq16_against_a_reference_trace(simbag, tmp_path):
     assert next(s for s in c2.states if s.name == "u").max < 1e-5
     with pytest.raises(ValueError, match="overlap"):
         compare_traces(Trace("late", t + 100.0, x, STATE_NAMES), Trace("b", t, x, STATE_NAMES), align="absolute")
+
+
+def _still_v(seed=5):
+    """A synthetic run whose v stays at rounding level (as in a pitch-only flight) and a test run
+    whose v is its negative: eq. 16 of v is 200 %, every other state equal."""
+    t, x, _ = synthetic_states(300, seed=seed)
+    x[:, 1] = 1e-15 * np.sin(7 * t)
+    test = x.copy()
+    test[:, 1] = -x[:, 1]
+    return t, x, test
+
+
+def test_compare_judges_the_states_that_move():
+    """With envelope widths a state whose reference moves by <= k x its width is static: its eq. 16
+    (rounding noise over its own tiny peak) is reported, not judged; range = max|dx| / width."""
+    t, x, test = _still_v()
+    test[:, 10] += 0.01 * np.abs(x[:, 10]).max() * np.sin(t)       # theta off by up to ~1 % of its peak
+    widths = {n: 1.0 for n in STATE_NAMES}
+    widths["v"], widths["theta"] = 200.0, 2.0
+    ref_tr, test_tr = Trace("ref", t, x, STATE_NAMES), Trace("test", t, test, STATE_NAMES)
+    cmp = compare_traces(ref_tr, test_tr, widths=widths, widths_from="in the test")
+    by = {s.name: s for s in cmp.states}
+    assert by["v"].moving is False and by["v"].max == pytest.approx(2.0, rel=1e-12)
+    assert by["theta"].moving is True and 0.005 < by["theta"].max < 0.011
+    assert by["theta"].range_norm == pytest.approx(by["theta"].max_abs / 2.0, rel=1e-15)
+    assert by["v"].range_norm == pytest.approx(by["v"].max_abs / 200.0, rel=1e-15)
+    s = cmp.summary()
+    assert "v" in s["static"] and "theta" not in s["static"]
+    assert s["worst_state_all"] == "v" and s["worst_state"] == "theta"
+    assert s["worst_max"] == cmp.worst_max() == by["theta"].max
+    assert s["widths_from"] == "in the test" and s["moving_k"] == 1e-3
+    assert "static" in cmp.table() and "worst:  theta" in cmp.table()
+    # a reference moving by exactly k x its width is static; a hair more, moving
+    dev = np.abs(x[:, 10] - x[0, 10]).max()
+    assert not compare_traces(ref_tr, test_tr, widths={"theta": dev / 1e-3}).states[10].moving
+    assert compare_traces(ref_tr, test_tr, widths={"theta": dev / 1e-3 * (1 - 1e-9)}).states[10].moving
+    # without widths every state is judged (the paper's eq. 16 as it is)
+    plain = compare_traces(ref_tr, test_tr)
+    assert plain.summary()["worst_state"] == "v" and all(st.moving is None for st in plain.states)
+    assert plain.summary()["static"] == [] and plain.widths_from is None
+
+
+def test_compare_cli_judges_moving_states_in_the_shipped_envelope(tmp_path, capsys):
+    t, x, test = _still_v()
+    np.savez(tmp_path / "ref.npz", t=t, x=x)
+    np.savez(tmp_path / "test.npz", t=t, x=test)
+    a, b, js = str(tmp_path / "ref.npz"), str(tmp_path / "test.npz"), tmp_path / "c.json"
+    assert analyze(["compare", a, b, "--json", str(js), "--fail-above", "0.05"]) == 0
+    s = json.loads(js.read_text())
+    assert "v" in s["static"] and s["worst_max_all"] == pytest.approx(2.0, rel=1e-12) and s["worst_max"] == 0.0
+    assert "ic3x_envelope.npz" in s["widths_from"]
+    assert s["states"]["v"]["range_norm"] == pytest.approx(2e-15 / 195.77, rel=2e-3)   # v width 2 V_hi sin(3 deg)
+    assert "static" in capsys.readouterr().out
+    # every state judged: v's 200 % fails
+    assert analyze(["compare", a, b, "--all-states", "--fail-above", "0.05"]) == 3
+    # a model given by path: the paper model stores no flight envelope, its trim gets the issue's widths
+    from hsv_rom_sim.rom.model_file import default_model_path
+    paper = str(default_model_path()).replace("ic3x_envelope.npz", "ic3x_paper.npz")
+    assert analyze(["compare", a, b, "--json", str(js), "--model", paper]) == 0
+    assert "ic3x_paper.npz" in json.loads(js.read_text())["widths_from"]
+
+
+@settings(max_examples=25, deadline=None)
+@given(k=st.one_of(st.floats(max_value=0.0), st.floats(min_value=1.0), st.just(float("nan"))))
+def test_compare_moving_k_outside_0_1_is_refused(k):
+    t, x, _ = synthetic_states(20)
+    tr = Trace("a", t, x, STATE_NAMES)
+    with pytest.raises(ValueError, match=r"moving_k: must be in \(0, 1\)"):
+        compare_traces(tr, tr, widths={"u": 1.0}, moving_k=k)
+
+
+def test_compare_bad_widths_and_moving_k_name_the_field(tmp_path, capsys):
+    t, x, _ = synthetic_states(20)
+    tr = Trace("a", t, x, STATE_NAMES)
+    for w in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="widths: each must be finite and > 0"):
+            compare_traces(tr, tr, widths={"u": w})
+    np.savez(tmp_path / "r.npz", t=t, x=x)
+    for k in ("0", "1", "nan", "abc", "-0.5"):
+        with pytest.raises(SystemExit) as e:
+            analyze(["compare", str(tmp_path / "r.npz"), str(tmp_path / "r.npz"), "--moving-k", k])
+        assert e.value.code == 2
+        assert "--moving-k: must be a number in (0, 1)" in capsys.readouterr().err
 
 
 def _rosbags_copy(src, dst):

@@ -284,3 +284,30 @@ def test_the_envelope_stored_in_the_envelope_model_matches_the_issue():
     assert env.inside(X, np.tile(u0, (2, 1))).tolist() == [True, False]
     Xs, Us = envelope_samples(env, 300, 1)
     assert np.all(env.inside(Xs, Us))
+
+
+def test_model_envelope_is_the_stored_one_and_moving_is_the_suite_rule():
+    """sim/suite_metrics.model_envelope: the envelope model's stored envelope about its trim (the
+    altitude band placed at its plant's 25 km), the paper model's the issue's about its trim;
+    ``moving``: the reference moves by more than k x the width (equal is still)."""
+    from hsv_rom_sim.rom.model_file import envelope_model_path, read_header
+    from hsv_rom_sim.sim.suite_metrics import model_envelope, moving
+    path = envelope_model_path()
+    if not path.exists():
+        pytest.skip("no envelope model in this tree")
+    env = model_envelope(path)
+    rom = load_dynamics({"kind": "rom", "model_path": str(path), "compiled": False})
+    direct = FlightEnvelope.from_stored(read_header(path)["envelope"], rom, 25000.0, "test")
+    np.testing.assert_array_equal(env.widths(), direct.widths())
+    np.testing.assert_array_equal(np.concatenate(env.flow_bounds()), np.concatenate(direct.flow_bounds()))
+    w = dict(zip(env.state_names, env.widths()))
+    assert (w["p"], w["q"], w["r"]) == pytest.approx((180 * DEG, 80 * DEG, 80 * DEG), rel=1e-12)
+    assert (w["phi"], w["theta"], w["x"]) == pytest.approx((2 * math.pi, 120 * DEG, 4000.0), rel=1e-12)
+    paper = path.with_name("ic3x_paper.npz")
+    if paper.exists():
+        assert model_envelope(paper).source.startswith("issue 18 widths")
+    X = np.zeros((4, 3))
+    X[:, 0] = [1.0, 1.5, 0.5, 1.0]          # moves by 0.5
+    X[:, 1] = [2.0, 2.0, 2.0, 2.0 + 1e-3]   # moves by 1e-3
+    assert moving(X, np.array([100.0, 1.0, 1.0]), 1e-3).tolist() == [True, False, False]
+    assert moving(X, np.array([600.0, 0.999, 1.0]), 1e-3).tolist() == [False, True, False]
