@@ -80,7 +80,10 @@ def _judging(a: argparse.Namespace) -> dict:
     if a.all_states:
         return {}
     from ..sim.suite_metrics import model_envelope
-    env = model_envelope(a.model)
+    try:
+        env = model_envelope(a.model)
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"--model: {exc}") from None
     return {"widths": dict(zip(env.state_names, env.widths().tolist())), "moving_k": a.moving_k,
             "widths_from": f"of {a.model or 'the shipped default model'} ({env.source})"}
 

@@ -237,6 +237,10 @@ def test_compare_bad_widths_and_moving_k_name_the_field(tmp_path, capsys):
             analyze(["compare", str(tmp_path / "r.npz"), str(tmp_path / "r.npz"), "--moving-k", k])
         assert e.value.code == 2
         assert "--moving-k: must be a number in (0, 1)" in capsys.readouterr().err
+    (tmp_path / "not_a_model.npz").write_text("x")
+    for m in (tmp_path / "missing.npz", tmp_path / "not_a_model.npz"):
+        assert analyze(["compare", str(tmp_path / "r.npz"), str(tmp_path / "r.npz"), "--model", str(m)]) == 1
+        assert "analyze compare: error: --model: " in capsys.readouterr().err
 
 
 def _rosbags_copy(src, dst):
