@@ -99,15 +99,16 @@ class SimServices:
         if st in (S.Status.STOPPED, S.Status.FINISHED):
             res.success, res.message = False, f"the run has ended ({S.Status.NAMES[st]}); ~/reset first"
             return res
-        if not req.data and self.cfg.step_on_command:
-            res.success = False
-            res.message = ("step_on_command is true: the run advances only by fin commands, ~/step and "
-                           "~/step_n (lockstep, stepped in this process), never in real time")
-            return res
         try:
-            self.shared.request(S.Op.PAUSE if req.data else S.Op.RESUME)
+            r = self.shared.request(S.Op.PAUSE if req.data else S.Op.RESUME)
         except TimeoutError as exc:
             res.success, res.message = False, str(exc)
+            return res
+        if r < 0:                       # the stepper refused to resume (loop.Stepper.handle)
+            res.success = False
+            res.message = ("step_on_command is true: the run advances only by fin commands, ~/step and "
+                           "~/step_n (lockstep, stepped in this process), never in real time" if r == -4 else
+                           f"cannot resume from {S.Status.NAMES.get(self.shared.status, self.shared.status)}")
             return res
         self._user_paused = bool(req.data)
         self._publish_new()
