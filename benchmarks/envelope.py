@@ -58,7 +58,7 @@ from hsv_rom_sim.control.autopilot import design_gains, linearize  # noqa: E402
 from hsv_rom_sim.rom.model_file import read_header  # noqa: E402
 from hsv_rom_sim.sim.dynamics import load_dynamics  # noqa: E402
 from hsv_rom_sim.sim.suite import DT_S, Manoeuvre, fly_batch, quick_suite, single_run_wall_s, suite  # noqa: E402
-from hsv_rom_sim.sim.suite_metrics import FlightEnvelope, envelope_samples, score  # noqa: E402
+from hsv_rom_sim.sim.suite_metrics import FlightEnvelope, envelope_samples, model_envelope, score  # noqa: E402
 
 ENVELOPE_MODEL = ROOT / "hsv_rom_sim" / "models" / "ic3x_envelope.npz"
 TARGETS = {"eq16_max": 0.05, "eq16_mean": 0.005, "range_norm_max": 0.01, "trim_rate_max_rel": 1e-9,
@@ -118,11 +118,9 @@ def _key(x0: np.ndarray, u0: np.ndarray, gains: Any, mans: list, dt: float) -> s
 def envelope_for(plant: Any, model_file: Path | None) -> FlightEnvelope:
     """The envelope an envelope-form model file stores (about ``plant``'s trim), else the
     issue's widths about the trim (sim/suite_metrics.py)."""
-    stored = read_header(model_file).get("envelope") if model_file is not None else None
-    if not isinstance(stored, dict) or "flow" not in stored:
+    if model_file is None:
         return FlightEnvelope.about_trim(plant)
-    h0 = float(getattr(getattr(plant, "plant", None), "altitude_m", 25000.0))
-    return FlightEnvelope.from_stored(stored, plant, h0, f"stored in {_rel(model_file)}")
+    return model_envelope(model_file, plant, f"stored in {_rel(model_file)}")
 
 
 def reference_runs(plant: Any, mans: list, gains: Any, cache: str | None) -> tuple[list, str]:
