@@ -13,11 +13,15 @@ Conventions
   geometry_msgs/Quaternion; every quaternion returned here has ``w >= 0``.
 
 Every function is batch-first: arrays of shape ``(..., k)`` in, ``(..., k')`` out, no loop over
-samples. Angles are radians.
+samples, except :func:`odom_point`: one state's :func:`rigid_state_to_odom` and
+:func:`specific_force_frd` as Python floats, bit for bit, for a node that publishes one state at a
+time. Angles are radians.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -28,6 +32,7 @@ __all__ = [
     "euler321_to_quat", "quat_to_euler321", "euler321_to_dcm",
     "ned_frd_quat_to_enu_flu", "enu_flu_quat_to_ned_frd",
     "OdomArrays", "rigid_state_to_odom", "odom_to_rigid_state", "specific_force_frd", "G0",
+    "OdomPoint", "odom_point",
 ]
 
 #: Standard gravity [m/s^2] (the plants' flat-Earth g).
@@ -263,3 +268,52 @@ def specific_force_frd(x: np.ndarray, xdot: np.ndarray, idx: np.ndarray, g: floa
     return np.array([du + q * w - r * v + g * np.sin(th),
                      dv + r * u - p * w - g * cth * np.sin(phi),
                      dw + p * v - q * u - g * cth * np.cos(phi)])
+
+
+class OdomPoint(NamedTuple):
+    """One state's message content (:func:`odom_point`), Python floats: pose and twist in the
+    run's frames, the specific force at the CG [m/s^2]."""
+
+    position: tuple[float, float, float]              # ENU (or NED) [m]
+    quat_xyzw: tuple[float, float, float, float]      # body in world, w >= 0
+    linear: tuple[float, float, float]                # FLU (or FRD) [m/s]
+    angular: tuple[float, float, float]               # FLU (or FRD) [rad/s]
+    specific_force: tuple[float, float, float]        # FLU (or FRD) [m/s^2]
+
+
+_ENU_A, _ENU_C = (m.tolist() for m in _ENU_FLU_OF_NED_FRD)
+
+
+def odom_point(x: Sequence[float], xdot: Sequence[float], idx: Sequence[int], convention: str = "enu",
+               g: float = G0) -> OdomPoint:
+    """One state ``x`` (n,) with rate ``xdot`` (n,), as lists of floats, ``idx`` (12,) the
+    positions of :data:`RIGID_STATE_NAMES` in them: ``enu`` gives :func:`rigid_state_to_odom`
+    (ENU/FLU) with :func:`specific_force_frd` in FLU, ``ned`` the state's own NED/FRD with
+    :func:`euler321_to_quat`'s quaternion and the specific force in FRD.
+
+    The batch forms' operations in their order (sines and cosines, and the quaternion's sum of
+    squares, by the same numpy calls), so the results are theirs bit for bit (test/sim/
+    test_conversions.py); on Python floats, because numpy costs ~1 us a call on a 3-vector: one
+    state takes ~5 us here against ~55 us through the batch forms. Inputs are assumed finite (a
+    runaway state may still overflow to Inf in the specific force)."""
+    u, v, w, p, q, r, xn, ye, zd, phi, th, psi = (x[i] for i in idx)
+    du, dv, dw = xdot[idx[0]], xdot[idx[1]], xdot[idx[2]]
+    ang = np.array([0.5 * phi, 0.5 * th, 0.5 * psi, th, phi])
+    cr, cp, cy, cth, cph = np.cos(ang).tolist()
+    sr, sp, sy, sth, sph = np.sin(ang).tolist()
+    # euler321_to_quat: A*B*C + sign*(D*E*F) per component (its _EQ_ABC, _EQ_DEF, _EQ_SIGN)
+    qn = [sr * cp * cy + -1.0 * (cr * sp * sy), cr * sp * cy + 1.0 * (sr * cp * sy),
+          cr * cp * sy + -1.0 * (sr * sp * cy), cr * cp * cy + 1.0 * (sr * sp * sy)]
+    if qn[3] < 0:
+        qn = [-c for c in qn]
+    gc = g * cth                                      # specific_force_frd's g * cth * ...
+    f = (du + q * w - r * v + g * sth, dv + r * u - p * w - gc * sph, dw + p * v - q * u - gc * cph)
+    if convention == "ned":
+        return OdomPoint((xn, ye, zd), (qn[0], qn[1], qn[2], qn[3]), (u, v, w), (p, q, r), f)
+    A, C = _ENU_A, _ENU_C                             # ned_frd_quat_to_enu_flu, then quat_normalize
+    qe = np.array([C[j][0] * qn[A[j][0]] + C[j][1] * qn[A[j][1]] for j in range(4)])
+    n = math.sqrt(float(np.add.reduce(qe * qe)))
+    qx, qy, qz, qw = (c / n for c in qe.tolist())
+    if qw < 0:
+        qx, qy, qz, qw = -qx, -qy, -qz, -qw
+    return OdomPoint((ye, xn, -zd), (qx, qy, qz, qw), (u, -v, -w), (p, -q, -r), (f[0], -f[1], -f[2]))

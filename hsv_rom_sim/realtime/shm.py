@@ -355,6 +355,15 @@ class SharedSim:
         start = self._next
         if head < start:
             return np.zeros((0, self.layout.width))
+        if head == start and max_records != 0:   # one record (a lockstep step): no index arrays
+            slot = head % R
+            seq = int(self.ring_seq[slot])
+            row = self.ring[slot].copy()
+            self._next = head + 1
+            if seq == head and int(self.ring_seq[slot]) == head:
+                return row[None, :]
+            self.dropped += 1
+            return np.zeros((0, self.layout.width))
         if head - start + 1 > R - 8:              # the writer lapped us: keep the newest
             new_start = head - (R - 8) + 1
             self.dropped += new_start - start

@@ -1,9 +1,9 @@
 """sim_node's messages, filled by pure functions (tested without a running node).
 
 - :class:`StateMessages`: the reused odom / modal_states / fin_state / imu / clock messages and
-  :meth:`StateMessages.fill`, which writes one step record into them (frames: hsv_rom_sim.frames);
-  :func:`state_arrays` computes what they carry and returns None for a non-finite state (no NaN
-  or Inf ever leaves the node).
+  :meth:`StateMessages.fill`, which writes one step record into them; :func:`state_arrays`
+  computes what they carry (hsv_rom_sim.frames.odom_point) and returns None for a non-finite
+  state (no NaN or Inf ever leaves the node).
 - :func:`diagnostic_statuses`: the /diagnostics statuses (timing, envelope, commands, recording)
   from a :class:`DiagnosticsInput`; every status name starts with the node's fully qualified name.
 - :func:`output_publisher`: how the node makes the publishers of these messages.
@@ -26,7 +26,7 @@ from sensor_msgs.msg import Imu, JointState
 from ..sim.sensors import ImuModel
 from .. import frames as fr
 
-__all__ = ["PARTS", "StateArrays", "state_arrays", "StateMessages", "DiagnosticsInput", "diagnostic_statuses",
+__all__ = ["PARTS", "state_arrays", "StateMessages", "DiagnosticsInput", "diagnostic_statuses",
            "set_stamp", "RateWindow", "output_publisher"]
 
 
@@ -39,36 +39,18 @@ def set_stamp(stamp: Time, ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
 
 
-@dataclass
-class StateArrays:
-    """What one state publishes: pose and twist in the run's frames, IMU specific force."""
-
-    position: np.ndarray       # (3,) ENU (or NED)
-    quat_xyzw: np.ndarray      # (4,) body in world
-    linear: np.ndarray         # (3,) FLU (or FRD)
-    angular: np.ndarray        # (3,)
-    specific_force: np.ndarray  # (3,)
-
-
 def state_arrays(x: np.ndarray, xdot: np.ndarray, fins: np.ndarray, fin_rate: np.ndarray,
-                 rigid_idx: np.ndarray, frame_convention: str, g: float = fr.G0) -> StateArrays | None:
+                 rigid_idx: Sequence[int], frame_convention: str, g: float = fr.G0) -> fr.OdomPoint | None:
     """Pose, twist and specific force of state ``x`` (n,) with rate ``xdot`` (n,) in ``enu``
-    (REP 103/105: ENU/FLU) or ``ned`` (NED/FRD); None if any of them (or the fins) is not finite."""
-    rig = x[rigid_idx]
-    with np.errstate(all="ignore"):     # a runaway (finite) state may overflow here
-        if frame_convention == "enu":
-            od = fr.rigid_state_to_odom(rig)
-            pos, quat, lin, ang = od.position_enu, od.orientation_xyzw, od.linear_flu, od.angular_flu
-        else:
-            pos, lin, ang = rig[6:9], rig[0:3], rig[3:6]
-            quat = fr.euler321_to_quat(rig[9:12])
-        f = fr.specific_force_frd(x, xdot, rigid_idx, g)
-        if frame_convention == "enu":
-            f = fr.frd_to_flu(f)
-        finite = bool(np.isfinite(np.concatenate((x, fins, fin_rate, pos, quat, lin, ang, f))).all())
-    if not finite:
+    (REP 103/105: ENU/FLU) or ``ned`` (NED/FRD), by :func:`hsv_rom_sim.frames.odom_point`; None
+    if any of them (or the fins) is not finite."""
+    xs = x.tolist()
+    if not all(map(math.isfinite, xs + fins.tolist() + fin_rate.tolist())):
         return None
-    return StateArrays(pos, quat, lin, ang, f)
+    a = fr.odom_point(xs, xdot.tolist(), rigid_idx, frame_convention, g)
+    if not all(map(math.isfinite, a.specific_force + a.quat_xyzw)):   # a runaway state's overflow
+        return None
+    return a
 
 
 @dataclass
@@ -117,7 +99,7 @@ class StateMessages:
         i.header.frame_id = base_frame
         return cls(o, m, f, i, Clock(), pos, vel_idx)
 
-    def fill(self, t_ns: int, a: StateArrays, x: np.ndarray, fins: np.ndarray,
+    def fill(self, t_ns: int, a: fr.OdomPoint, x: np.ndarray, fins: np.ndarray,
              fin_rate: np.ndarray, parts: Collection[str] = PARTS) -> None:
         """Write one state (stamped ``t_ns`` of sim time) into the messages named in ``parts``
         (attribute names, :data:`PARTS`; a node fills only those someone receives). With an
@@ -139,26 +121,25 @@ class StateMessages:
         q, gyro, accel = a.quat_xyzw, a.angular, a.specific_force
         if self.imu_model is not None and self.imu_truth is not None:
             _fill_imu(self.imu_truth, t_ns, q, gyro, accel)
-            mg, ma = self.imu_model.measure(gyro[None, None], accel[None, None])
+            mg, ma = self.imu_model.measure(np.array(gyro)[None, None], np.array(accel)[None, None])
             _fill_imu(self.imu, t_ns, q, mg[0, 0], ma[0, 0])
         elif "imu" in parts:
             _fill_imu(self.imu, t_ns, q, gyro, accel)
         if "clock" in parts:
             set_stamp(self.clock.clock, t_ns)
 
-    def _fill_odom(self, t_ns: int, a: StateArrays) -> None:
+    def _fill_odom(self, t_ns: int, a: fr.OdomPoint) -> None:
         o = self.odom
         set_stamp(o.header.stamp, t_ns)
         pp = o.pose.pose
-        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in a.position)
-        q = a.quat_xyzw
-        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(v) for v in q)
+        pp.position.x, pp.position.y, pp.position.z = a.position          # Python floats
+        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = a.quat_xyzw
         tw = o.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in a.linear)
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in a.angular)
+        tw.linear.x, tw.linear.y, tw.linear.z = a.linear
+        tw.angular.x, tw.angular.y, tw.angular.z = a.angular
 
 
-def _fill_imu(im: Imu, t_ns: int, q: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
+def _fill_imu(im: Imu, t_ns: int, q: Sequence[float], gyro: Sequence[float], accel: Sequence[float]) -> None:
     set_stamp(im.header.stamp, t_ns)
     im.orientation.x, im.orientation.y, im.orientation.z, im.orientation.w = (float(v) for v in q)
     im.angular_velocity.x, im.angular_velocity.y, im.angular_velocity.z = (float(v) for v in gyro)

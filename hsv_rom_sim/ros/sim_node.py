@@ -133,6 +133,7 @@ class SimNode(SimServices, Node):
             raise ParameterError(f"parameter {which}: cannot load the dynamics: {exc}") from None
         run = self.run = RunSetup.from_config(cfg, self.dyn)
         self.state_names, self.input_names, self.rigid_idx = run.state_names, run.input_names, run.rigid_idx
+        self._rigid_list = [int(i) for i in run.rigid_idx]      # (frames.odom_point indexes lists)
         self.x0, self.u0, self.trim_u0 = run.x0, run.u0, run.trim_fins
         self.actuator, self.envelope, self.g = run.actuator, run.envelope, run.g
         self.gate = CommandGate(self.input_names, self.trim_u0, cfg.fin_cmd_mode, run.fin_range, run.u0)
@@ -389,7 +390,7 @@ class SimNode(SimServices, Node):
         x, fins, fin_rate = row[c["x"]], row[c["fins"]], row[c["fin_rate"]]
         xdot = row[c["xdot"]]          # the stepper's rates at (x, fins), in the step's air
         now = time.time_ns()
-        a = state_arrays(x, xdot, fins, fin_rate, self.rigid_idx, self.cfg.frame_convention, self.g)
+        a = state_arrays(x, xdot, fins, fin_rate, self._rigid_list, self.cfg.frame_convention, self.g)
         if a is None:                  # the last line of defence: no NaN or Inf leaves the node
             self._nonfinite += 1
             self.get_logger().error(
@@ -409,6 +410,9 @@ class SimNode(SimServices, Node):
         return self.recorder is not None or pub.get_subscription_count() > 0
 
     def _send(self, pub: Any, msg: Any, now_ns: int) -> None:
+        if self.recorder is None:        # nothing to record: rclpy serialises the message itself
+            pub.publish(msg)
+            return
         data = cdr_bytes(msg)
         with self._send_lock:            # the lock close() takes to finish the bag: published is recorded
             pub.publish(data)
@@ -434,9 +438,11 @@ class SimNode(SimServices, Node):
         self._last_row = rows[-1]
         self._last_row_sent = bool(sel.shape[0]) and sel[-1, S.C_IDX] == rows[-1, S.C_IDX]
 
-    def _publish_last(self) -> None:
-        """The newest record, on the grid or not (a halted run, the end of a step request)."""
-        self._publish_new()
+    def _publish_last(self, drain: bool = True) -> None:
+        """The newest record, on the grid or not (a halted run, the end of a step request);
+        ``drain=False``: the records were just drained (nothing new since)."""
+        if drain:
+            self._publish_new()
         if self._last_row is not None and not self._last_row_sent:
             self._publish_record(self._last_row)
             self._last_row_sent = True

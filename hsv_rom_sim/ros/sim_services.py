@@ -34,7 +34,7 @@ class SimServices:
     if TYPE_CHECKING:                 # provided by SimNode and rclpy's Node (not defined here:
         # a definition in this base would shadow Node's)
         def _publish_new(self, force_all: bool = False) -> None: ...
-        def _publish_last(self) -> None: ...
+        def _publish_last(self, drain: bool = True) -> None: ...
         def _status_changed(self, st: int) -> None: ...
         def _outside_text(self) -> str: return ""
         def _reset_counters(self) -> None: ...
@@ -47,7 +47,7 @@ class SimServices:
         self._publish_new()
         r = self.shared.request(S.Op.STEP, n)
         self._publish_new(force_all=n == 1)
-        self._publish_last()
+        self._publish_last(drain=False)          # the request is acknowledged: no record comes after
         st = self.shared.status
         if st != self._status_seen:
             self._status_changed(st)

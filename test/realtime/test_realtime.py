@@ -56,6 +56,30 @@ def _stop(sh, proc):
         sh.close()
 
 
+
+def test_drain_one_record_at_a_time_equals_drain_in_bulk_and_drops_a_lapped_slot():
+    """SharedSim.drain's one-record path (a lockstep step) gives what the bulk path gives, and a
+    slot whose sequence is not the record's (overwritten while read) is dropped and counted."""
+    lay = S.Layout(n=2, m=1, d=0, ring_size=32)
+    sh_one, sh_bulk = S.SharedSim(lay), S.SharedSim(lay)
+    try:
+        rows = np.random.default_rng(5).normal(size=(10, lay.width))
+        got = []
+        for k, row in enumerate(rows):
+            for sh in (sh_one, sh_bulk):
+                sh.ring[k], sh.ring_seq[k], sh.ctl[S.HEAD] = row, k, k
+            one = sh_one.drain()
+            assert one.shape == (1, lay.width)
+            got.append(one[0])
+        np.testing.assert_array_equal(np.array(got), sh_bulk.drain())
+        assert sh_one.drain().shape == (0, lay.width) and sh_one.dropped == 0
+        sh_one.ring_seq[10], sh_one.ctl[S.HEAD] = 42, 10        # slot 10 already holds record 42
+        assert sh_one.drain().shape == (0, lay.width) and sh_one.dropped == 1
+    finally:
+        for sh in (sh_one, sh_bulk):
+            sh.close()                                      # the owner unlinks the block
+
+
 def test_lockstep_is_bit_identical_to_offline():
     act = FinActuator(position_limit_rad=0.8, rate_limit_rad_s=50.0, time_constant_s=0.01)
     sh, proc = _start(actuator=act)

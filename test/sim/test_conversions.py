@@ -111,3 +111,38 @@ def test_frame_change_quaternions_are_the_nested_products_bit_for_bit():
     for i in range(0, Q.shape[0], 97):
         np.testing.assert_array_equal(cv.ned_frd_quat_to_enu_flu(Q[i]), fwd[i])
         np.testing.assert_array_equal(cv.enu_flu_quat_to_ned_frd(Q[i]), inv[i])
+
+
+def test_odom_point_is_the_batch_forms_bit_for_bit():
+    """frames.odom_point (one state, Python floats) gives rigid_state_to_odom and
+    specific_force_frd of that state exactly, in both conventions: attitudes all round (w < 0
+    flipped), gimbal lock, signed zeros, states spread over 1e-3..1e3, and a state vector whose
+    rigid states are not first (idx)."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    x = np.concatenate([_random_states(n, seed=3) * 1.0, rng.normal(size=(n, 4))], axis=1)
+    x[:, :9] *= 10.0 ** rng.uniform(-3, 3, (n, 1))
+    x[:, 9:12] = rng.uniform(-4.0, 4.0, (n, 3))                 # beyond +-pi: the sign flips of w
+    x[:10, 10] = np.pi / 2                                       # gimbal lock
+    x[10:20, :12] = 0.0
+    x[15:20, :12] = -0.0
+    xdot = rng.normal(size=(n, 16)) * 10.0
+    perm = rng.permutation(16)                                   # rigid states at other positions
+    idx = [int(np.flatnonzero(perm == i)[0]) for i in range(12)]
+    xp, xdp = np.empty_like(x), np.empty_like(xdot)
+    xp[:, idx], xdp[:, idx] = x[:, :12], xdot[:, :12]
+    xp[:, [i for i in range(16) if i not in idx]] = x[:, 12:]
+    rig_i = np.array(idx)
+    for k in range(n):
+        rig = xp[k, rig_i]
+        od = cv.rigid_state_to_odom(rig)
+        f = cv.specific_force_frd(xp[k], xdp[k], rig_i)
+        a = cv.odom_point(xp[k].tolist(), xdp[k].tolist(), idx, "enu")
+        b = cv.odom_point(xp[k].tolist(), xdp[k].tolist(), idx, "ned")
+        for got, want in ((a.position, od.position_enu), (a.quat_xyzw, od.orientation_xyzw),
+                          (a.linear, od.linear_flu), (a.angular, od.angular_flu),
+                          (a.specific_force, cv.frd_to_flu(f)),
+                          (b.position, rig[6:9]), (b.quat_xyzw, cv.euler321_to_quat(rig[9:12])),
+                          (b.linear, rig[0:3]), (b.angular, rig[3:6]), (b.specific_force, f)):
+            assert np.array_equal(np.array(got), want) and np.array_equal(np.signbit(got), np.signbit(want)), k
+        assert all(type(v) is float for v in a.position + a.quat_xyzw + a.specific_force)
