@@ -132,8 +132,7 @@ class SimNode(SimServices, Node):
             which = "model_path" if cfg.plant == "rom" or cfg.model_path else "reference_plant"
             raise ParameterError(f"parameter {which}: cannot load the dynamics: {exc}") from None
         run = self.run = RunSetup.from_config(cfg, self.dyn)
-        self.state_names, self.input_names, self.rigid_idx = run.state_names, run.input_names, run.rigid_idx
-        self._rigid_list = [int(i) for i in run.rigid_idx]      # (frames.odom_point indexes lists)
+        self.state_names, self.input_names, self.rigid_idx = run.state_names, run.input_names, run.rigid_idx.tolist()
         self.x0, self.u0, self.trim_u0 = run.x0, run.u0, run.trim_fins
         self.actuator, self.envelope, self.g = run.actuator, run.envelope, run.g
         self.gate = CommandGate(self.input_names, self.trim_u0, cfg.fin_cmd_mode, run.fin_range, run.u0)
@@ -171,16 +170,13 @@ class SimNode(SimServices, Node):
         if msgs is not None and msgs.imu_model is not None:      # the sensor errors start again
             m = msgs.imu_model
             msgs.add_imu_errors(ImuModel(m.spec, m.dt_s, m.seeds))
-        self._nonfinite = 0
-        self._published = 0
-        self._skipped = 0
+        self._nonfinite = self._published = self._skipped = 0
         self._window = RateWindow()
 
     def _make_publishers(self) -> None:
         cfg = self.cfg
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        self.qos = qos
+        self.qos = qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                    durability=DurabilityPolicy.VOLATILE)
         self.pub_odom = output_publisher(self, Odometry, "odom", qos)     # no event handlers (sim_messages)
         self.pub_modal = output_publisher(self, JointState, "modal_states", qos)
         self.pub_fins = output_publisher(self, JointState, "fin_state", qos)
@@ -390,7 +386,7 @@ class SimNode(SimServices, Node):
         x, fins, fin_rate = row[c["x"]], row[c["fins"]], row[c["fin_rate"]]
         xdot = row[c["xdot"]]          # the stepper's rates at (x, fins), in the step's air
         now = time.time_ns()
-        a = state_arrays(x, xdot, fins, fin_rate, self._rigid_list, self.cfg.frame_convention, self.g)
+        a = state_arrays(x, xdot, fins, fin_rate, self.rigid_idx, self.cfg.frame_convention, self.g)
         if a is None:                  # the last line of defence: no NaN or Inf leaves the node
             self._nonfinite += 1
             self.get_logger().error(
@@ -411,8 +407,7 @@ class SimNode(SimServices, Node):
 
     def _send(self, pub: Any, msg: Any, now_ns: int) -> None:
         if self.recorder is None:        # nothing to record: rclpy serialises the message itself
-            pub.publish(msg)
-            return
+            return pub.publish(msg)
         data = cdr_bytes(msg)
         with self._send_lock:            # the lock close() takes to finish the bag: published is recorded
             pub.publish(data)
@@ -439,8 +434,7 @@ class SimNode(SimServices, Node):
         self._last_row_sent = bool(sel.shape[0]) and sel[-1, S.C_IDX] == rows[-1, S.C_IDX]
 
     def _publish_last(self, drain: bool = True) -> None:
-        """The newest record, on the grid or not (a halted run, the end of a step request);
-        ``drain=False``: the records were just drained (nothing new since)."""
+        """The newest record, on the grid or not (a halted run, the end of a step request)."""
         if drain:
             self._publish_new()
         if self._last_row is not None and not self._last_row_sent:
