@@ -78,12 +78,13 @@ def run(tmp_path_factory):
 
 
 def _step(r, timeout=20.0):
+    """One ~/step; once it succeeds, wait for the stepped state on each topic (each counted apart:
+    a subscription that matched later than another holds fewer of the earlier messages)."""
     lis = r["lis"]
-    n0 = len(lis.messages("/odom"))
+    n0 = {t: len(lis.messages(t)) for t in ("/odom", "/imu", "/fin_state")}
     res = lis.call(Trigger, "/sim_node/step", Trigger.Request(), timeout)
     if res.success:
-        lis.wait_for(lambda: len(lis.messages("/odom")) > n0 and len(lis.messages("/imu")) > n0 - 1
-                     and len(lis.messages("/fin_state")) > n0 - 1, timeout, "the stepped state")
+        lis.wait_for(lambda: all(len(lis.messages(t)) > n for t, n in n0.items()), timeout, "the stepped state")
     return res
 
 
