@@ -292,15 +292,18 @@ def odom_point(x: Sequence[float], xdot: Sequence[float], idx: Sequence[int], co
     :func:`euler321_to_quat`'s quaternion and the specific force in FRD.
 
     The batch forms' operations in their order (sines and cosines, and the quaternion's sum of
-    squares, by the same numpy calls), so the results are theirs bit for bit (test/sim/
-    test_conversions.py); on Python floats, because numpy costs ~1 us a call on a 3-vector: one
-    state takes ~5 us here against ~55 us through the batch forms. Inputs are assumed finite (a
+    squares, by the same numpy calls on the same shapes), so the results are theirs bit for bit
+    (test/sim/test_conversions.py); on Python floats, because numpy costs ~1 us a call on a
+    3-vector: one state takes ~8 us here against ~55 us through the batch forms. Inputs are assumed finite (a
     runaway state may still overflow to Inf in the specific force)."""
     u, v, w, p, q, r, xn, ye, zd, phi, th, psi = (x[i] for i in idx)
     du, dv, dw = xdot[idx[0]], xdot[idx[1]], xdot[idx[2]]
-    ang = np.array([0.5 * phi, 0.5 * th, 0.5 * psi, th, phi])
-    cr, cp, cy, cth, cph = np.cos(ang).tolist()
-    sr, sp, sy, sth, sph = np.sin(ang).tolist()
+    half = np.array([0.5 * phi, 0.5 * th, 0.5 * psi])  # as euler321_to_quat: one call on the 3 half-angles
+    cr, cp, cy = np.cos(half).tolist()
+    sr, sp, sy = np.sin(half).tolist()
+    # as specific_force_frd: one call per angle (the same calls on the same shapes: a SIMD sine
+    # that rounded a lane of a longer array otherwise could not make the forms differ)
+    cth, sth, sph, cph = float(np.cos(th)), float(np.sin(th)), float(np.sin(phi)), float(np.cos(phi))
     # euler321_to_quat: A*B*C + sign*(D*E*F) per component (its _EQ_ABC, _EQ_DEF, _EQ_SIGN)
     qn = [sr * cp * cy + -1.0 * (cr * sp * sy), cr * sp * cy + 1.0 * (sr * cp * sy),
           cr * cp * sy + -1.0 * (sr * sp * cy), cr * cp * cy + 1.0 * (sr * sp * sy)]
