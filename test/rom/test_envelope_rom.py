@@ -115,6 +115,32 @@ def test_compiled_rate_equals_numpy_model(model) -> None:
                                    rtol=1e-13, atol=1e-12)
 
 
+def test_held_part_reused_for_the_same_fins_changes_no_bit(model) -> None:
+    """The compiled rate evaluates the fin mixes' part of the loads polynomial once per fins
+    (rom/envelope/kernels.py, ``_held_part``) and reuses it while the fins are the same, as in
+    the four RK4 stages of a step. A result never depends on what was evaluated before: each
+    point at fresh fins (every call rebuilds) equals, bit for bit, the same point after another
+    state at the same fins (reused), after NaN fins, and the row of a batch; the reused part is
+    rebuilt when one fin moves by 1e-12 rad."""
+    X, U = _envelope_points(model, 60, 11)
+    fresh = np.array([model.rate(x, u) for x, u in zip(X, U)])
+    assert np.all(np.isfinite(fresh))
+    for i in range(60):
+        model.rate(X[(i + 7) % 60], U[i])                          # the part built for U[i]
+        np.testing.assert_array_equal(model.rate(X[i], U[i]), fresh[i])
+    assert np.all(np.isnan(model.rate(X[0], np.full(4, np.nan))[[0, 1, 2, 3, 4, 5, 14, 15]]))  # the loads' rates
+    np.testing.assert_array_equal(model.rate(X[0], U[0]), fresh[0])
+    u1 = U[3] + np.array([0.0, 0.0, 1e-12, 0.0])
+    model.rate(X[3], U[3])
+    key = model.compiled.gkey.copy()                           # the fin mixes it was built for
+    a = model.rate(X[3], u1)
+    assert not np.array_equal(model.compiled.gkey, key)        # rebuilt for a 1e-12-rad change
+    model.rate(X[4], U[4])
+    np.testing.assert_array_equal(model.rate(X[3], u1), a)
+    np.testing.assert_array_equal(model.rates(X, np.repeat(U[:1], 60, 0)),
+                                  np.array([model.rate(x, U[0]) for x in X]))
+
+
 def test_held_out_accuracy_recomputed(model, plant) -> None:
     from hsv_rom_sim import metrics
     X, U = _envelope_points(model, 400, 77)

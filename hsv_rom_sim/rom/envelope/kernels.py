@@ -6,9 +6,18 @@ the envelope ROM exactly as it runs the paper form. Per call, still air:
 
 1. flow: V = |(u, v, w)|, alpha_t = acos(u / V), phi_a = atan(v / w), h = h0 - z, the fin mixes;
 2. US 1976 density at h (plants/ic3x/atmosphere.py's layers), q_bar = rho V^2 / 2;
-3. z = (xi - c) / hw; the two parity classes' monomial features (rom/kernels.py's
-   ``monomial_runs`` plan, one feature per step: the sparse sets give short runs) and their
-   coefficient products (aeroballistic-frame coefficients);
+3. z = (xi - c) / hw and the loads polynomial (aeroballistic-frame coefficients) in two parts:
+   each monomial is a state part (inputs 0..10: V, alpha_t, phi_a, p, q, r, h, the bending
+   states) times a *held* part (inputs 11..14, the fin mixes: functions of the fins alone,
+   which the fixed step holds over its four RK4 stages). ``_held_part`` evaluates the held
+   parts once for the fins at hand: G (8, Es), each load's coefficient of each state feature
+   (the 1,359 terms of both classes summed into 8 x 360); a call with the same fins (bit for
+   bit) reuses it. Each call then takes the state features (rom/kernels.py's
+   ``monomial_runs`` plan over the union of both classes' state parts, one feature per entry)
+   and G's products with them. Either way a call does the same arithmetic, so its result does
+   not depend on what was called before. (Before, each call took all 1,672 monomials of the
+   two classes and 6,688 products: 2.28 against 1.16-1.42 us a call with the fins held, and a
+   call with new fins 3.9 us; compiled loops, one host);
 4. rotation back to body axes by -phi_a, times q_bar S (forces) or q_bar S l (moments);
 5. the rigid-body and modal equations (plants/ic3x/rigid.py), operation for operation.
 
@@ -89,6 +98,69 @@ with kernel_cache():
             cl[outs[i]] = s0
             i += 1
 
+    @njit(cache=True)
+    def _terms(ga, bk, tb, C, ffeat, G, r0):  # pragma: no cover - compiled
+        # G[r0 + j, a] = sum of C[t, j] * ffeat[tb[t]] over the terms t of state feature a, in
+        # order; every entry written once, from a register. The groups come by size, so the
+        # innermost loop's trip count changes once per size, not per group (a data-dependent
+        # trip count per group mispredicts its exit: 5.7 against 1.2 us for a class). C (T, k)
+        k = C.shape[1]
+        g = 0
+        t = 0
+        for i in range(bk.shape[0]):
+            L = bk[i, 1]
+            for _ in range(bk[i, 0]):
+                a = ga[g]
+                if k == 4:               # the IC3X classes: four sums in registers
+                    s0 = 0.0
+                    s1 = 0.0
+                    s2 = 0.0
+                    s3 = 0.0
+                    for m in range(t, t + L):
+                        f = ffeat[tb[m]]
+                        s0 += C[m, 0] * f
+                        s1 += C[m, 1] * f
+                        s2 += C[m, 2] * f
+                        s3 += C[m, 3] * f
+                    G[r0, a] = s0
+                    G[r0 + 1, a] = s1
+                    G[r0 + 2, a] = s2
+                    G[r0 + 3, a] = s3
+                else:
+                    for j in range(k):
+                        s = 0.0
+                        for m in range(t, t + L):
+                            s += C[m, j] * ffeat[tb[m]]
+                        G[r0 + j, a] = s
+                g += 1
+                t += L
+
+    @njit(cache=True, inline="always")
+    def _held_part(rec, z, G, gkey, ffeat):  # pragma: no cover - compiled
+        # G: the loads' coefficients of the state features at the held inputs z[HELD_FROM:]
+        # (the fin mixes), rebuilt only when those differ from gkey's (bit for bit: a signed
+        # zero or a NaN rebuilds), so the four RK4 stages of a step build it once; the result
+        # never depends on whether it was rebuilt (the same arithmetic either way)
+        h = z.shape[0] - 4
+        same = gkey[4] == 1.0
+        for i in range(4):
+            v = z[h + i]
+            k = gkey[i]
+            if not (v == k and math.copysign(1.0, v) == math.copysign(1.0, k)):
+                same = False
+        if not same:
+            gkey[4] = 0.0
+            _rebuild(z, rec.fplan, ffeat, G, rec.ga0, rec.bk0, rec.tb0, rec.C0, rec.ga1, rec.bk1, rec.tb1, rec.C1)
+            for i in range(4):
+                gkey[i] = z[h + i]
+            gkey[4] = 1.0
+
+    @njit(cache=True)
+    def _rebuild(z, fplan, ffeat, G, ga0, bk0, tb0, C0, ga1, bk1, tb1, C1):  # pragma: no cover - compiled
+        _features(z, fplan, ffeat)
+        _terms(ga0, bk0, tb0, C0, ffeat, G, 0)
+        _terms(ga1, bk1, tb1, C1, ffeat, G, C0.shape[1])
+
     @njit(cache=True, inline="always")
     def _env_flow_into(rec, x, u, w):  # pragma: no cover - compiled
         # plants/ic3x/rigid.py RigidBodyModal.flow_point, operation for operation
@@ -116,7 +188,7 @@ with kernel_cache():
 
     @njit(cache=True, inline="always")
     def _env_rate_into(rec, x, u, out):  # pragma: no cover - compiled
-        _env_rate_buf(rec, x, u, rec.air, rec.veh, out, rec.feat, rec.z, rec.cl)
+        _env_rate_buf(rec, x, u, rec.air, rec.veh, out, rec.feat, rec.z, rec.cl, rec.G, rec.gkey, rec.ffeat)
 
     @njit(cache=True, parallel=True)
     def _env_rates_batch(rec, X, U, A, V, out, nch):  # pragma: no cover - compiled
@@ -138,12 +210,15 @@ with kernel_cache():
         feat = np.empty(rec.feat.size)
         z = np.empty(rec.z.size)
         cl = np.empty(rec.cl.size)
+        G = np.empty((rec.G.shape[0], rec.G.shape[1]))
+        gkey = np.zeros(5)
+        ffeat = np.empty(rec.ffeat.size)
         for i in range(lo, hi):
             _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
-                          out[i], feat, z, cl)
+                          out[i], feat, z, cl, G, gkey, ffeat)
 
     @njit(cache=True, inline="always")
-    def _env_rate_buf(rec, x, u, air, veh, out, feat, z, cl):  # pragma: no cover - compiled
+    def _env_rate_buf(rec, x, u, air, veh, out, feat, z, cl, G, gkey, ffeat):  # pragma: no cover - compiled
         prm = rec.prm
         lay = rec.lay
         c = rec.center
@@ -223,10 +298,9 @@ with kernel_cache():
         for i in range(4):
             mix = hm[i, 0] * u[0] + hm[i, 1] * u[1] + hm[i, 2] * u[2] + hm[i, 3] * u[3]
             z[11 + i] = (mix - c[11 + i]) * ihw[11 + i]
-        _features(z, rec.runs0, feat)
-        _dot(rec.C0, feat, cl, rec.o0)
-        _features(z, rec.runs1, feat)
-        _dot(rec.C1, feat, cl, rec.o1)
+        _held_part(rec, z, G, gkey, ffeat)
+        _features(z, rec.splan, feat)
+        _dot(G, feat, cl, rec.o)
         dispersed = veh.size > 0
         if dispersed:                    # coefficient scales and biases (learning frame)
             for i in range(8):
