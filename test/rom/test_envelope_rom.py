@@ -10,6 +10,7 @@ import pytest
 
 import hsv_rom_sim as hs
 from hsv_rom_sim.plants import load_plant
+from hsv_rom_sim.rom.envelope.records import held_key
 from hsv_rom_sim.rom.model_file import ModelFileError, envelope_model_path, load_model, save_model
 from hsv_rom_sim.sim.dynamics import PlantDynamics, RomDynamics, load_dynamics
 from hsv_rom_sim.sim.envelope import FlowEnvelope, make_envelope
@@ -132,9 +133,9 @@ def test_held_part_reused_for_the_same_fins_changes_no_bit(model) -> None:
     np.testing.assert_array_equal(model.rate(X[0], U[0]), fresh[0])
     u1 = U[3] + np.array([0.0, 0.0, 1e-12, 0.0])
     model.rate(X[3], U[3])
-    key = model.compiled.gkey.copy()                           # the fin mixes it was built for
+    key = held_key(model.compiled)                             # the fin mixes it was built for
     a = model.rate(X[3], u1)
-    assert not np.array_equal(model.compiled.gkey, key)        # rebuilt for a 1e-12-rad change
+    assert not np.array_equal(held_key(model.compiled), key)  # rebuilt for a 1e-12-rad change
     model.rate(X[4], U[4])
     np.testing.assert_array_equal(model.rate(X[3], u1), a)
     np.testing.assert_array_equal(model.rates(X, np.repeat(U[:1], 60, 0)),

@@ -11,13 +11,11 @@ the envelope ROM exactly as it runs the paper form. Per call, still air:
    states) times a *held* part (inputs 11..14, the fin mixes: functions of the fins alone,
    which the fixed step holds over its four RK4 stages). ``_held_part`` evaluates the held
    parts once for the fins at hand: G (8, Es), each load's coefficient of each state feature
-   (the 1,359 terms of both classes summed into 8 x 360); a call with the same fins (bit for
-   bit) reuses it. Each call then takes the state features (rom/kernels.py's
-   ``monomial_runs`` plan over the union of both classes' state parts, one feature per entry)
-   and G's products with them. Either way a call does the same arithmetic, so its result does
-   not depend on what was called before. (Before, each call took all 1,672 monomials of the
-   two classes and 6,688 products: 2.28 against 1.16-1.42 us a call with the fins held, and a
-   call with new fins 3.9 us; compiled loops, one host);
+   (of the two classes' 720 columns of 4, the 257 that move with the fins, from 1,142 terms; the rest are set
+   once); a call with the same fins (bit for bit) reuses it. Each call then takes the state
+   features (rom/kernels.py's ``monomial_runs`` plan over the union of both classes' state
+   parts, one feature per entry: 360) and G's products with them (2,880). Either way a call
+   does the same arithmetic, so its result does not depend on what was called before;
 4. rotation back to body axes by -phi_a, times q_bar S (forces) or q_bar S l (moments);
 5. the rigid-body and modal equations (plants/ic3x/rigid.py), operation for operation.
 
@@ -53,27 +51,32 @@ from numba.extending import overload
 
 from ...util.jit import kernel_cache
 from ..kernels import as_record, flow_into, rate_into
-from .records import VEHICLE_WIDTH, EnvRate, batch_args, env_rate, vehicle_rows, with_air
+from .records import (HELD_FROM, I_BK0, I_BK1, I_C0, I_C1, I_EF, I_ES, I_GA0, I_GA1, I_K0, I_K1, I_NB0, I_NB1,
+                      I_O, I_TB0, I_TB1, P_CENTER, P_HMIX, P_IHW, P_LAY, P_PRM, VEHICLE_WIDTH, W_CL, W_FEAT, W_KEY,
+                      W_Z, EnvRate, batch_args, env_rate, vehicle_rows, with_air)
 
 __all__ = ["EnvRate", "env_rate", "rate_point", "rates_batch", "with_air", "vehicle_rows", "VEHICLE_WIDTH"]
 
 with kernel_cache():
     @njit(cache=True)
-    def _features(z, plan, feat):  # pragma: no cover - compiled
-        # plan (E,) uint32 source << 8 | variable: feat[i] = z[variable] * feat[source] (entry 0:
-        # the constant 1); every monomial's suffix comes before it, so one pass in order fills
-        # them all. Unsigned indexes need no negative-index fix-up: 1.35 -> 0.84 us for both
-        # classes' 1,672 features (one load, one multiply, one store each)
-        feat[0] = 1.0
-        for i in range(1, plan.shape[0]):
-            c = plan[i]
-            feat[i] = z[c & np.uint32(255)] * feat[c >> np.uint32(8)]
+    def _features(plan, p0, n, work, zoff, foff):  # pragma: no cover - compiled
+        # plan[p0:p0 + n] uint32 source << 8 | input: work[foff + i] = z[input] * work[foff + source]
+        # (z at work[zoff:]; entry 0: the constant 1); every monomial's suffix comes before it,
+        # so one pass in order fills them all. The loads' indexes are unsigned (no negative-index
+        # fix-up: 1.35 -> 0.84 us for 1,672 features)
+        zo = np.uint64(zoff)
+        fo = np.uint64(foff)
+        work[foff] = 1.0
+        for i in range(1, n):
+            c = plan[p0 + i]
+            work[foff + i] = work[zo + (c & np.uint32(255))] * work[fo + (c >> np.uint32(8))]
 
     @njit(cache=True, fastmath={"reassoc", "contract"})
-    def _dot(C, feat, cl, outs):  # pragma: no cover - compiled
-        # cl[outs] = C feat for C (k, E) row-major: four rows per pass over feat (the sums
-        # vectorise along the features), then any rest one at a time
-        k, E = C.shape
+    def _dot(G, work, foff, coff, idx, ooff):  # pragma: no cover - compiled
+        # cl[o] = G feat for G (k, E) row-major, feat at work[foff:], cl at work[coff:], o at
+        # idx[ooff:]: four rows per pass over feat (the sums vectorise along the features), then
+        # any rest one at a time
+        k, E = G.shape
         i = 0
         while i + 4 <= k:
             s0 = 0.0
@@ -81,21 +84,21 @@ with kernel_cache():
             s2 = 0.0
             s3 = 0.0
             for e in range(E):
-                f = feat[e]
-                s0 += C[i, e] * f
-                s1 += C[i + 1, e] * f
-                s2 += C[i + 2, e] * f
-                s3 += C[i + 3, e] * f
-            cl[outs[i]] = s0
-            cl[outs[i + 1]] = s1
-            cl[outs[i + 2]] = s2
-            cl[outs[i + 3]] = s3
+                f = work[foff + e]
+                s0 += G[i, e] * f
+                s1 += G[i + 1, e] * f
+                s2 += G[i + 2, e] * f
+                s3 += G[i + 3, e] * f
+            work[coff + idx[ooff + i]] = s0
+            work[coff + idx[ooff + i + 1]] = s1
+            work[coff + idx[ooff + i + 2]] = s2
+            work[coff + idx[ooff + i + 3]] = s3
             i += 4
         while i < k:
             s0 = 0.0
             for e in range(E):
-                s0 += C[i, e] * feat[e]
-            cl[outs[i]] = s0
+                s0 += G[i, e] * work[foff + e]
+            work[coff + idx[ooff + i]] = s0
             i += 1
 
     @njit(cache=True)
@@ -103,7 +106,8 @@ with kernel_cache():
         # G[r0 + j, a] = sum of C[t, j] * ffeat[tb[t]] over the terms t of state feature a, in
         # order; every entry written once, from a register. The groups come by size, so the
         # innermost loop's trip count changes once per size, not per group (a data-dependent
-        # trip count per group mispredicts its exit: 5.7 against 1.2 us for a class). C (T, k)
+        # trip count per group mispredicts its exit: 5.7 against 1.2 us for a class). C (T, k),
+        # bk (B, 2): (number of groups, size)
         k = C.shape[1]
         g = 0
         t = 0
@@ -135,31 +139,48 @@ with kernel_cache():
                 g += 1
                 t += L
 
+    @njit(cache=True)
+    def _class_terms(idx, coef, ffeat, G, i_ga, i_bk, i_nb, i_tb, i_c, k, r0):  # pragma: no cover - compiled
+        # one class's _terms, its arrays as views of idx and coef (rom/envelope/records.py)
+        nb = idx[i_nb]
+        bk = idx[idx[i_bk]:idx[i_bk] + 2 * nb].reshape((nb, 2))
+        ng = 0
+        T = 0
+        for i in range(nb):
+            ng += bk[i, 0]
+            T += bk[i, 0] * bk[i, 1]
+        tb = idx[idx[i_tb]:idx[i_tb] + T]
+        C = coef[idx[i_c]:idx[i_c] + T * k].reshape((T, k))
+        _terms(idx[idx[i_ga]:idx[i_ga] + ng], bk, tb, C, ffeat, G, r0)
+
+    @njit(cache=True)
+    def _rebuild(plan, idx, coef, work, G):  # pragma: no cover - compiled
+        # the held features at the fin mixes z[HELD_FROM:], then G from both classes' terms
+        Es = idx[I_ES]
+        ff = W_FEAT + Es
+        _features(plan, Es, idx[I_EF], work, W_Z, ff)
+        ffeat = work[ff:ff + idx[I_EF]]
+        _class_terms(idx, coef, ffeat, G, I_GA0, I_BK0, I_NB0, I_TB0, I_C0, idx[I_K0], 0)
+        _class_terms(idx, coef, ffeat, G, I_GA1, I_BK1, I_NB1, I_TB1, I_C1, idx[I_K1], idx[I_K0])
+
     @njit(cache=True, inline="always")
-    def _held_part(rec, z, G, gkey, ffeat):  # pragma: no cover - compiled
+    def _held_part(rec, work, G):  # pragma: no cover - compiled
         # G: the loads' coefficients of the state features at the held inputs z[HELD_FROM:]
-        # (the fin mixes), rebuilt only when those differ from gkey's (bit for bit: a signed
-        # zero or a NaN rebuilds), so the four RK4 stages of a step build it once; the result
-        # never depends on whether it was rebuilt (the same arithmetic either way)
-        h = z.shape[0] - 4
-        same = gkey[4] == 1.0
+        # (the fin mixes), rebuilt only when those differ from the ones it was built for (bit
+        # for bit: a signed zero or a NaN rebuilds), so the four RK4 stages of a step build it
+        # once; the result never depends on whether it was rebuilt (the same arithmetic)
+        same = work[W_KEY + 4] == 1.0
         for i in range(4):
-            v = z[h + i]
-            k = gkey[i]
+            v = work[W_Z + HELD_FROM + i]
+            k = work[W_KEY + i]
             if not (v == k and math.copysign(1.0, v) == math.copysign(1.0, k)):
                 same = False
         if not same:
-            gkey[4] = 0.0
-            _rebuild(z, rec.fplan, ffeat, G, rec.ga0, rec.bk0, rec.tb0, rec.C0, rec.ga1, rec.bk1, rec.tb1, rec.C1)
+            work[W_KEY + 4] = 0.0
+            _rebuild(rec.plan, rec.idx, rec.coef, work, G)
             for i in range(4):
-                gkey[i] = z[h + i]
-            gkey[4] = 1.0
-
-    @njit(cache=True)
-    def _rebuild(z, fplan, ffeat, G, ga0, bk0, tb0, C0, ga1, bk1, tb1, C1):  # pragma: no cover - compiled
-        _features(z, fplan, ffeat)
-        _terms(ga0, bk0, tb0, C0, ffeat, G, 0)
-        _terms(ga1, bk1, tb1, C1, ffeat, G, C0.shape[1])
+                work[W_KEY + i] = work[W_Z + HELD_FROM + i]
+            work[W_KEY + 4] = 1.0
 
     @njit(cache=True, inline="always")
     def _env_flow_into(rec, x, u, w):  # pragma: no cover - compiled
@@ -174,7 +195,7 @@ with kernel_cache():
         w[3] = x[3]
         w[4] = x[4]
         w[5] = x[5]
-        w[6] = rec.prm[9] - x[8]
+        w[6] = rec.par[P_PRM + 9] - x[8]
         for i in range(4):
             w[7 + i] = x[12 + i]
         f1 = u[0]
@@ -188,7 +209,7 @@ with kernel_cache():
 
     @njit(cache=True, inline="always")
     def _env_rate_into(rec, x, u, out):  # pragma: no cover - compiled
-        _env_rate_buf(rec, x, u, rec.air, rec.veh, out, rec.feat, rec.z, rec.cl, rec.G, rec.gkey, rec.ffeat)
+        _env_rate_buf(rec, x, u, rec.air, rec.veh, out, rec.work, rec.G)
 
     @njit(cache=True, parallel=True)
     def _env_rates_batch(rec, X, U, A, V, out, nch):  # pragma: no cover - compiled
@@ -207,34 +228,27 @@ with kernel_cache():
     @njit(cache=True, inline="always")
     def _env_rows(rec, X, U, A, V, out, lo, hi):  # pragma: no cover - compiled
         # rows lo..hi-1 with work buffers of their own; air and vehicle rows (1, .) broadcast
-        feat = np.empty(rec.feat.size)
-        z = np.empty(rec.z.size)
-        cl = np.empty(rec.cl.size)
-        G = np.empty((rec.G.shape[0], rec.G.shape[1]))
-        gkey = np.zeros(5)
-        ffeat = np.empty(rec.ffeat.size)
+        work = np.zeros(rec.work.size)
+        G = rec.G.copy()                 # the fixed columns (the moving ones built at row lo)
         for i in range(lo, hi):
             _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],
-                          out[i], feat, z, cl, G, gkey, ffeat)
+                          out[i], work, G)
 
     @njit(cache=True, inline="always")
-    def _env_rate_buf(rec, x, u, air, veh, out, feat, z, cl, G, gkey, ffeat):  # pragma: no cover - compiled
-        prm = rec.prm
-        lay = rec.lay
-        c = rec.center
-        ihw = rec.inv_hw
-        m = prm[0]
-        Ixx = prm[1]
-        Iyy = prm[2]
-        Izz = prm[3]
-        g = prm[4]
-        thrust = prm[5]
-        om = prm[6]
-        ze = prm[7]
-        mgen = prm[8]
-        h0 = prm[9]
-        sref = prm[10]
-        lref = prm[11]
+    def _env_rate_buf(rec, x, u, air, veh, out, work, G):  # pragma: no cover - compiled
+        par = rec.par
+        m = par[P_PRM]
+        Ixx = par[P_PRM + 1]
+        Iyy = par[P_PRM + 2]
+        Izz = par[P_PRM + 3]
+        g = par[P_PRM + 4]
+        thrust = par[P_PRM + 5]
+        om = par[P_PRM + 6]
+        ze = par[P_PRM + 7]
+        mgen = par[P_PRM + 8]
+        h0 = par[P_PRM + 9]
+        sref = par[P_PRM + 10]
+        lref = par[P_PRM + 11]
         uu = x[0]
         vv = x[1]
         ww = x[2]
@@ -274,37 +288,41 @@ with kernel_cache():
         h = h0 - x[8]
         H = 6356766.0 * h / (6356766.0 + h)
         j = 0                            # the layer: the last whose base H reaches (as the
-        for i in range(1, lay.shape[0]):     # plant's loop, which overwrites), computed once
-            if H >= lay[i, 0]:
+        for i in range(1, 3):            # plant's loop, which overwrites), computed once
+            if H >= par[P_LAY + 4 * i]:
                 j = i
+        ly = P_LAY + 4 * j
         if j == 0:
-            Tk = lay[0, 1]
-            pr = lay[0, 2] * np.exp(-9.80665 * (H - lay[0, 0]) / (287.05287 * lay[0, 1]))
+            Tk = par[ly + 1]
+            pr = par[ly + 2] * np.exp(-9.80665 * (H - par[ly]) / (287.05287 * par[ly + 1]))
         else:
-            Tk = lay[j, 1] + lay[j, 3] * (H - lay[j, 0])
-            pr = lay[j, 2] * (lay[j, 1] / Tk) ** (9.80665 / (287.05287 * lay[j, 3]))
+            Tk = par[ly + 1] + par[ly + 3] * (H - par[ly])
+            pr = par[ly + 2] * (par[ly + 1] / Tk) ** (9.80665 / (287.05287 * par[ly + 3]))
         rho = pr / (287.05287 * Tk)
         qb = 0.5 * rho * V * V
-        z[0] = (V - c[0]) * ihw[0]
-        z[1] = (np.arccos(ua / V) - c[1]) * ihw[1]
-        z[2] = (np.arctan(va / wa) - c[2]) * ihw[2]
-        z[3] = (pa - c[3]) * ihw[3]
-        z[4] = (qa - c[4]) * ihw[4]
-        z[5] = (ra - c[5]) * ihw[5]
-        z[6] = (h - c[6]) * ihw[6]
+        z = W_Z
+        work[z] = (V - par[P_CENTER]) * par[P_IHW]
+        work[z + 1] = (np.arccos(ua / V) - par[P_CENTER + 1]) * par[P_IHW + 1]
+        work[z + 2] = (np.arctan(va / wa) - par[P_CENTER + 2]) * par[P_IHW + 2]
+        work[z + 3] = (pa - par[P_CENTER + 3]) * par[P_IHW + 3]
+        work[z + 4] = (qa - par[P_CENTER + 4]) * par[P_IHW + 4]
+        work[z + 5] = (ra - par[P_CENTER + 5]) * par[P_IHW + 5]
+        work[z + 6] = (h - par[P_CENTER + 6]) * par[P_IHW + 6]
         for i in range(4):
-            z[7 + i] = (x[12 + i] - c[7 + i]) * ihw[7 + i]
-        hm = rec.hmix
+            work[z + 7 + i] = (x[12 + i] - par[P_CENTER + 7 + i]) * par[P_IHW + 7 + i]
         for i in range(4):
-            mix = hm[i, 0] * u[0] + hm[i, 1] * u[1] + hm[i, 2] * u[2] + hm[i, 3] * u[3]
-            z[11 + i] = (mix - c[11 + i]) * ihw[11 + i]
-        _held_part(rec, z, G, gkey, ffeat)
-        _features(z, rec.splan, feat)
-        _dot(G, feat, cl, rec.o)
+            hm = P_HMIX + 4 * i
+            mix = par[hm] * u[0] + par[hm + 1] * u[1] + par[hm + 2] * u[2] + par[hm + 3] * u[3]
+            work[z + 11 + i] = (mix - par[P_CENTER + 11 + i]) * par[P_IHW + 11 + i]
+        _held_part(rec, work, G)
+        idx = rec.idx
+        _features(rec.plan, 0, idx[I_ES], work, W_Z, W_FEAT)
+        _dot(G, work, W_FEAT, W_CL, idx, idx[I_O])
+        cl = W_CL
         dispersed = veh.size > 0
         if dispersed:                    # coefficient scales and biases (learning frame)
             for i in range(8):
-                cl[i] = cl[i] * veh[7 + i] + veh[15 + i]
+                work[cl + i] = work[cl + i] * veh[7 + i] + veh[15 + i]
             m = m * veh[0]
             Ixx = Ixx * veh[1]
             Iyy = Iyy * veh[2]
@@ -314,20 +332,20 @@ with kernel_cache():
         sa = va / vw
         for k in range(3):
             i = 1 if k == 0 else (4 if k == 1 else 6)
-            a = cl[i]
-            b = cl[i + 1]
-            cl[i] = a * ca + b * sa
-            cl[i + 1] = -a * sa + b * ca
+            a = work[cl + i]
+            b = work[cl + i + 1]
+            work[cl + i] = a * ca + b * sa
+            work[cl + i + 1] = -a * sa + b * ca
         sF = qb * sref
         sM = sF * lref
-        X_ = cl[0] * sF
-        Y_ = cl[1] * sF
-        Z_ = cl[2] * sF
-        L_ = cl[3] * sM
-        M_ = cl[4] * sM
-        N_ = cl[5] * sM
-        Q1 = cl[6] * sM
-        Q2 = cl[7] * sM
+        X_ = work[cl + 0] * sF
+        Y_ = work[cl + 1] * sF
+        Z_ = work[cl + 2] * sF
+        L_ = work[cl + 3] * sM
+        M_ = work[cl + 4] * sM
+        N_ = work[cl + 5] * sM
+        Q1 = work[cl + 6] * sM
+        Q2 = work[cl + 7] * sM
         if dispersed:                    # moments about the shifted CG: M - d x F
             dx = veh[4]
             dy = veh[5]

@@ -11,7 +11,7 @@ import numpy as np
 from ...plants.ic3x.rigid import FLOW_NAMES
 from ..records import monomial_runs, register_flow_names, register_record
 
-__all__ = ["EnvRate", "HELD_FROM", "env_rate", "with_air", "vehicle_rows", "batch_args", "VEHICLE_WIDTH"]
+__all__ = ["EnvRate", "HELD_FROM", "env_rate", "held_key", "with_air", "vehicle_rows", "batch_args", "VEHICLE_WIDTH"]
 
 #: The width of a packed vehicle row (:func:`vehicle_rows`).
 VEHICLE_WIDTH = 23
@@ -20,21 +20,33 @@ VEHICLE_WIDTH = 23
 #: alone, which the fixed step holds over its four RK4 stages (sim/integrators.py).
 HELD_FROM = 11
 
-#: prm (12,): m, Ixx, Iyy, Izz, g, thrust, omega, zeta, M_gen, h0, S_ref, l_ref; lay (3, 4) the
-#: atmosphere layers; hmix (4, 4) the fin mix; center, inv_hw (15,) the polynomial-input map.
-#: The loads polynomial in parts: every monomial is a *state part* (inputs 0..10) times a *held
-#: part* (inputs 11..14). splan (Es,) and fplan (Ef,) uint32 feature plans of the two parts'
-#: suffix closures over both classes (source feature << 8 | input, rom/kernels.monomial_runs
-#: expanded; feature 0 the constant 1); a class's terms (one per state and held feature pair)
-#: grouped by state feature, the groups ordered by their size: ga0/ga1 (Es,) the groups' state
-#: features, bk0/bk1 (B, 2) (number of groups, their size) of each size, tb0/tb1 (T,) the terms'
-#: held features (int64), C0/C1 (T, k) their coefficients (output scale folded in); o (k0 + k1,)
-#: the loads the classes fill. G (k0 + k1, Es): the loads' coefficients of the state features at the held
-#: inputs gkey[:4] (gkey[4] = 1: built); feat, ffeat, z, cl work buffers; air (9,) the air of the
-#: step; veh (0,) the nominal vehicle (or a packed row).
-EnvRate = namedtuple("EnvRate", ["prm", "lay", "hmix", "center", "inv_hw", "splan", "fplan",
-                                 "ga0", "bk0", "tb0", "C0", "ga1", "bk1", "tb1", "C1", "o", "G", "gkey",
-                                 "feat", "ffeat", "z", "cl", "air", "veh"])
+#: Offsets in the record's ``par`` (float64, P_SIZE): prm (12: m, Ixx, Iyy, Izz, g, thrust,
+#: omega, zeta, M_gen, h0, S_ref, l_ref), the atmosphere's 3 layers (3, 4) and the fin mix (4, 4)
+#: row-major, the polynomial-input map center and inv_hw (15 each).
+P_PRM, P_LAY, P_HMIX, P_CENTER, P_IHW, P_SIZE = 0, 12, 24, 40, 55, 70
+#: Offsets in ``work`` (float64, a work buffer): the fin mixes the held part was built for (4) and
+#: 1.0 once built (W_KEY + 4), z (15), the loads cl (8), the state features (Es), the held (Ef).
+W_KEY, W_Z, W_CL, W_FEAT = 0, 5, 20, 28
+#: The header of ``idx`` (int64): Es, Ef, k0, k1, where o (k0 + k1: the loads the classes fill)
+#: starts, and per class c (0, 1) where its ga, its bk (B, 2) start, B, where its tb (T)
+#: starts in idx and its coefficients (T, k) in ``coef``.
+(I_ES, I_EF, I_K0, I_K1, I_O, I_GA0, I_BK0, I_NB0, I_TB0, I_C0,
+ I_GA1, I_BK1, I_NB1, I_TB1, I_C1, I_HEAD) = range(16)
+
+#: The envelope form's compiled rate. The loads polynomial in parts: every monomial is a *state
+#: part* (inputs 0..10) times a *held part* (inputs 11..14). plan (Es + Ef,) uint32: the feature
+#: plans of the two parts' suffix closures over both classes (source feature << 8 | input,
+#: rom/kernels.monomial_runs expanded; feature 0 the constant 1), the held part's from Es on.
+#: G (k0 + k1, Es): the loads' coefficients of the state features at the held inputs of
+#: work[W_KEY:W_KEY + 4]. Its columns that do not move with the fins (no term with a held feature
+#: other than 1) are set here once; for the others, a class's terms (one per state and held
+#: feature pair) come grouped by state feature, the groups ordered by their size: ga the groups'
+#: state features, bk (B, 2) (number of groups, their size) of each size, tb (T) the terms' held
+#: features (in ``idx``), their coefficients (T, k) row-major (output scale folded in) in
+#: ``coef``. air (9,) the air of the step; veh (0,) the nominal vehicle (or a packed row). Few
+#: arrays on purpose: numba counts a reference to every array a compiled function takes (an
+#: atomic add and subtract each, per call), which took 0.8 of 1.3 us a rate with 24 arrays.
+EnvRate = namedtuple("EnvRate", ["par", "coef", "idx", "plan", "work", "G", "air", "veh"])
 
 
 def _feature_plan(ex: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
@@ -65,7 +77,7 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
     fplan, fpos, Ef = _feature_plan(held)
     if max(Es, Ef) >= 1 << 16:
         raise ValueError(f"envelope kernel: at most 2**16 features a part, got {Es} and {Ef}")
-    terms = []
+    terms, static = [], []
     off = 0
     for (outs, _, coef), ex in zip(classes, exs):
         key = spos[off:off + ex.shape[0]] * Ef + fpos[off:off + ex.shape[0]]
@@ -74,20 +86,47 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
         Ct = np.zeros((uk.size, coef.shape[0]))
         np.add.at(Ct, inv, np.asarray(coef, dtype=float).T)
         a, b = uk // Ef, uk % Ef
+        dyn = np.zeros(Es, dtype=bool)                  # the state features whose coefficient
+        dyn[a[b != 0]] = True                           # moves with the fins; the others' G
+        fixed = ~dyn[a]                                 # columns are their b = 0 terms (1 x C,
+        static.append((a[fixed], Ct[fixed]))            # exactly), set here once
+        a, b, Ct = a[~fixed], b[~fixed], Ct[~fixed]
         size = np.bincount(a, minlength=Es)
-        groups = np.lexsort((np.arange(Es), size))      # the state features by their term count
-        rank = np.empty(Es, dtype=np.int64)
-        rank[groups] = np.arange(Es)
+        dg = np.flatnonzero(dyn)
+        groups = dg[np.argsort(size[dg], kind="stable")]  # the moving features by their term count
+        rank = np.zeros(Es, dtype=np.int64)
+        rank[groups] = np.arange(groups.size)
         order = np.argsort(rank[a], kind="stable")      # the terms group by group, each in b's order
         L, ng = np.unique(size[groups], return_counts=True)
-        terms.append((groups.astype(np.int64), np.stack([ng, L], axis=1).astype(np.int64),
-                      b[order].astype(np.int64), np.ascontiguousarray(Ct[order])))
+        terms.append((groups, np.stack([ng, L], axis=1).ravel(), b[order], Ct[order]))
     o = np.concatenate([np.asarray(outs, dtype=np.int64) for outs, _, _ in classes])
-    c = np.ascontiguousarray
-    return EnvRate(c(prm, dtype=float), c(lay, dtype=float), c(hmix, dtype=float),
-                   c(center, dtype=float), c(inv_hw, dtype=float), splan, fplan, *terms[0], *terms[1], o,
-                   np.zeros((o.size, Es)), np.zeros(5), np.empty(Es), np.empty(Ef), np.empty(center.size),
-                   np.empty(8), np.zeros(9), np.zeros(0))
+    head = np.zeros(I_HEAD, dtype=np.int64)
+    head[[I_ES, I_EF, I_K0, I_K1, I_O]] = Es, Ef, terms[0][3].shape[1], terms[1][3].shape[1], I_HEAD
+    parts, at, cat = [head, o], I_HEAD + o.size, 0
+    for (ga, bk, tb, Ct), (i_ga, i_bk, i_nb, i_tb, i_c) in zip(terms, ((I_GA0, I_BK0, I_NB0, I_TB0, I_C0),
+                                                                      (I_GA1, I_BK1, I_NB1, I_TB1, I_C1))):
+        head[i_ga], head[i_bk], head[i_nb], head[i_tb], head[i_c] = (at, at + ga.size, bk.size // 2,
+                                                                    at + ga.size + bk.size, cat)
+        parts += [ga, bk, tb]
+        at += ga.size + bk.size + tb.size
+        cat += Ct.size
+    par = [np.asarray(v, dtype=float).ravel() for v in (prm, lay, hmix, center, inv_hw)]
+    if [v.size for v in par] != [P_LAY - P_PRM, P_HMIX - P_LAY, P_CENTER - P_HMIX, P_IHW - P_CENTER, P_SIZE - P_IHW]:
+        raise ValueError(f"envelope kernel: prm (12,), lay (3, 4), hmix (4, 4), center and inv_hw (15,) expected, "
+                         f"got {[v.size for v in par]} values")
+    G = np.zeros((o.size, Es))
+    r0 = 0
+    for a, Cs in static:
+        G[r0:r0 + Cs.shape[1], a] = Cs.T
+        r0 += Cs.shape[1]
+    return EnvRate(np.concatenate(par), np.concatenate([t[3].ravel() for t in terms]),
+                   np.concatenate(parts).astype(np.int64), np.concatenate([splan, fplan]),
+                   np.zeros(W_FEAT + Es + Ef), G, np.zeros(9), np.zeros(0))
+
+
+def held_key(rec: Any) -> np.ndarray:
+    """The fin mixes (4,) the record's held part was built for (NaN-free once built; tests)."""
+    return rec.work[W_KEY:W_KEY + 4].copy()
 
 
 register_record(EnvRate)
