@@ -11,8 +11,8 @@ the envelope ROM exactly as it runs the paper form. Per call, still air:
    states) times a *held* part (inputs 11..14, the fin mixes: functions of the fins alone,
    which the fixed step holds over its four RK4 stages). ``_held_part`` evaluates the held
    parts once for the fins at hand: G (8, Es), each load's coefficient of each state feature
-   (of the two classes' 720 columns of 4, the 257 that move with the fins, from 1,142 terms; the rest are set
-   once); a call with the same fins (bit for bit) reuses it. Each call then takes the state
+   (of the two classes' 720 columns of 4, the 257 that move with the fins, from 1,142 terms;
+   the rest are set once); a call with the same fins (bit for bit) reuses it. Each call then takes the state
    features (rom/kernels.py's ``monomial_runs`` plan over the union of both classes' state
    parts, one feature per entry: 360) and G's products with them (2,880). Either way a call
    does the same arithmetic, so its result does not depend on what was called before;

@@ -125,7 +125,7 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
 
 
 def held_key(rec: Any) -> np.ndarray:
-    """The fin mixes (4,) the record's held part was built for (NaN-free once built; tests)."""
+    """A copy of the fin mixes (4,) the record's held part G was last built for (tests read it)."""
     return rec.work[W_KEY:W_KEY + 4].copy()
 
 
