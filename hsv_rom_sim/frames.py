@@ -294,8 +294,8 @@ def odom_point(x: Sequence[float], xdot: Sequence[float], idx: Sequence[int], co
     The batch forms' operations in their order (sines and cosines, and the quaternion's sum of
     squares, by the same numpy calls on the same shapes), so the results are theirs bit for bit
     (test/sim/test_conversions.py); on Python floats, because numpy costs ~1 us a call on a
-    3-vector: one state takes ~8 us here against ~55 us through the batch forms. Inputs are assumed finite (a
-    runaway state may still overflow to Inf in the specific force)."""
+    3-vector: one state takes ~11 us here against ~51 us through the batch forms (timeit). Inputs
+    are assumed finite (a runaway state may still overflow to Inf in the specific force)."""
     u, v, w, p, q, r, xn, ye, zd, phi, th, psi = (x[i] for i in idx)
     du, dv, dw = xdot[idx[0]], xdot[idx[1]], xdot[idx[2]]
     half = np.array([0.5 * phi, 0.5 * th, 0.5 * psi])  # as euler321_to_quat: one call on the 3 half-angles

@@ -56,7 +56,6 @@ def _stop(sh, proc):
         sh.close()
 
 
-
 def test_drain_one_record_at_a_time_equals_drain_in_bulk_and_drops_a_lapped_slot():
     """SharedSim.drain's one-record path (a lockstep step) gives what the bulk path gives, and a
     slot whose sequence is not the record's (overwritten while read) is dropped and counted."""
