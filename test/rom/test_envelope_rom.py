@@ -142,6 +142,29 @@ def test_held_part_reused_for_the_same_fins_changes_no_bit(model) -> None:
                                   np.array([model.rate(x, U[0]) for x in X]))
 
 
+@pytest.mark.parametrize("k", [3, 4, 5])
+def test_held_part_terms_sum_each_state_feature_for_any_class_size(k) -> None:
+    """``_terms`` (rom/envelope/kernels.py) writes G[r0 + j, a] = sum_t C[t, j] ffeat[tb[t]] over
+    the terms of state feature a, its groups ordered by size: the IC3X classes' four loads (k = 4,
+    sums in registers) and the loop any other class size takes (k = 3, 5), against numpy sums."""
+    from hsv_rom_sim.rom.envelope.kernels import _terms
+    rng = np.random.default_rng(k)
+    sizes = np.array([1, 1, 2, 3, 3, 3, 5])                  # terms per group, grouped by size
+    ga = rng.permutation(20)[:sizes.size]                    # each group's state feature (column)
+    u, n = np.unique(sizes, return_counts=True)
+    bk = np.stack([n, u], axis=1).astype(np.int64)           # (groups, size) per bucket
+    T = int(sizes.sum())
+    tb = rng.integers(0, 9, T)                               # each term's held feature
+    C, ffeat = rng.standard_normal((T, k)), rng.standard_normal(9)
+    G = np.full((k + 2, 20), 7.0)
+    _terms(ga, bk, tb, C, ffeat, G, 1)
+    want = np.full((k + 2, 20), 7.0)                         # the other rows and columns untouched
+    ends = np.cumsum(sizes)
+    for a, e, L in zip(ga, ends, sizes):
+        want[1:1 + k, a] = C[e - L:e].T @ ffeat[tb[e - L:e]]
+    np.testing.assert_allclose(G, want, rtol=1e-14, atol=1e-15)
+
+
 def test_held_out_accuracy_recomputed(model, plant) -> None:
     from hsv_rom_sim import metrics
     X, U = _envelope_points(model, 400, 77)

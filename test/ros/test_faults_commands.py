@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from node_harness import Listener, model_params, start_node, stop_node
+from node_harness import Listener, diag, model_params, start_node, stop_node
 
 pytestmark = pytest.mark.ros
 rclpy = pytest.importorskip("rclpy")
@@ -73,11 +73,8 @@ def assert_all_published_finite(lis, expect_messages=True):
 
 
 def _diag_counts(lis):
-    for arr in reversed(lis.messages("/diagnostics")):
-        for s in arr.status:
-            if s.name == lis.status_name("sim_node: commands"):
-                return {kv.key: kv.value for kv in s.values}
-    return {}
+    """The key-values of the newest commands status on /diagnostics ({}: none yet)."""
+    return diag(lis, "sim_node: commands")[1]
 
 
 def _settled_diag_counts(lis, quiet_s: float = 0.5, timeout_s: float = 15.0):

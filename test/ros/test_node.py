@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from node_harness import Listener, model_params, start_node, stop_node, stamp as _stamp
+from node_harness import Listener, diag, model_params, start_node, stop_node, stamp as _stamp
 
 
 pytestmark = pytest.mark.ros
@@ -89,13 +89,9 @@ def _step(r, timeout=20.0):
 
 
 def _counts(lis):
-    """(accepted, rejected) from the newest commands status on /diagnostics."""
-    for arr in reversed(lis.messages("/diagnostics")):
-        for s in arr.status:
-            if s.name == lis.status_name("sim_node: commands"):
-                v = {kv.key: kv.value for kv in s.values}
-                return int(v["accepted"]), int(v["rejected"])
-    return -1, -1
+    """(accepted, rejected) from the newest commands status on /diagnostics ((-1, -1): none yet)."""
+    v = diag(lis, "sim_node: commands")[1]
+    return (int(v["accepted"]), int(v["rejected"])) if v else (-1, -1)
 
 
 def _send(r, cmd=None, joint=None, valid=True):
