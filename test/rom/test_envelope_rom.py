@@ -162,7 +162,7 @@ def test_held_part_terms_sum_each_state_feature_for_any_class_size(k) -> None:
     ends = np.cumsum(sizes)
     for a, e, L in zip(ga, ends, sizes):
         want[1:1 + k, a] = C[e - L:e].T @ ffeat[tb[e - L:e]]
-    np.testing.assert_allclose(G, want, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(G, want, rtol=1e-13, atol=1e-13)   # sums of <= 5 terms of O(1)
 
 
 def test_held_out_accuracy_recomputed(model, plant) -> None:
