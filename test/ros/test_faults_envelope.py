@@ -124,7 +124,14 @@ def test_warn_extrapolation_to_divergence_holds_the_last_finite_state_and_publis
         _wait_state(lis, "diverged", 60)
         s, v = _diag(lis, "sim_node: envelope")
         assert s.level == DiagnosticStatus.ERROR and "diverged" in s.message
-        n = len(lis.messages("/odom"))
+        # /diagnostics and /odom are two topics: the last states stepped before the divergence can
+        # arrive after its report (seen once in CI parity); once they have, no state comes any more
+        n, quiet_since, end = len(lis.messages("/odom")), time.monotonic(), time.monotonic() + 10.0
+        while time.monotonic() - quiet_since < 0.3:
+            assert time.monotonic() < end, "a diverged node must stop publishing new states"
+            time.sleep(0.05)
+            if len(lis.messages("/odom")) != n:
+                n, quiet_since = len(lis.messages("/odom")), time.monotonic()
         time.sleep(0.5)
         assert len(lis.messages("/odom")) == n, "a diverged node must stop publishing new states"
         assert r["proc"].poll() is None
