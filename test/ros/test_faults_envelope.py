@@ -65,6 +65,21 @@ def _sim(params, name, ignore=IGNORE):
         lis.close()
 
 
+def _assert_states_stop(lis, why):
+    """No odometry comes any more once the node has halted (held, diverged). /diagnostics and
+    /odom are two topics: the last states stepped before the halt (the final one, published when
+    the node acts on the new status) can arrive after its report (seen once in CI parity), so
+    first wait until none has come for 0.3 s (10 s at most), then none may come in 0.5 s."""
+    n, quiet_since, end = len(lis.messages("/odom")), time.monotonic(), time.monotonic() + 10.0
+    while time.monotonic() - quiet_since < 0.3:
+        assert time.monotonic() < end, why
+        time.sleep(0.05)
+        if len(lis.messages("/odom")) != n:
+            n, quiet_since = len(lis.messages("/odom")), time.monotonic()
+    time.sleep(0.5)
+    assert len(lis.messages("/odom")) == n, why
+
+
 def _wait_state(lis, state, timeout=20):
     lis.wait_for(lambda: _diag(lis, "sim_node: timing")[1].get("state") == state, timeout, f"state {state}")
 
@@ -124,16 +139,7 @@ def test_warn_extrapolation_to_divergence_holds_the_last_finite_state_and_publis
         _wait_state(lis, "diverged", 60)
         s, v = _diag(lis, "sim_node: envelope")
         assert s.level == DiagnosticStatus.ERROR and "diverged" in s.message
-        # /diagnostics and /odom are two topics: the last states stepped before the divergence can
-        # arrive after its report (seen once in CI parity); once they have, no state comes any more
-        n, quiet_since, end = len(lis.messages("/odom")), time.monotonic(), time.monotonic() + 10.0
-        while time.monotonic() - quiet_since < 0.3:
-            assert time.monotonic() < end, "a diverged node must stop publishing new states"
-            time.sleep(0.05)
-            if len(lis.messages("/odom")) != n:
-                n, quiet_since = len(lis.messages("/odom")), time.monotonic()
-        time.sleep(0.5)
-        assert len(lis.messages("/odom")) == n, "a diverged node must stop publishing new states"
+        _assert_states_stop(lis, "a diverged node must stop publishing new states")
         assert r["proc"].poll() is None
         # ~/reset recovers (the command goes back to the trim fins)
         assert lis.call(Trigger, "/sim_node/reset", Trigger.Request()).success
@@ -152,9 +158,8 @@ def test_hold_keeps_the_state_at_the_box_and_the_run_goes_on():
         assert "fin1 high" in s.message
         fins = np.array([m.position for m in lis.messages("/fin_state")])
         assert fins.max() <= FIN_MAX and fins[-1].max() > FIN_MAX - math.radians(0.6)  # at the box edge
-        n = len(lis.messages("/odom"))
-        time.sleep(0.5)
-        assert len(lis.messages("/odom")) == n and r["proc"].poll() is None
+        _assert_states_stop(lis, "a held node must stop publishing new states")
+        assert r["proc"].poll() is None
         # a command back inside the box and ~/pause false: the run goes on from the held state
         t_held = _stamp(lis.messages("/odom")[-1])
         r["cmd"](MODEL.trim[1])
