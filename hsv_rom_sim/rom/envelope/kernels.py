@@ -167,20 +167,19 @@ with kernel_cache():
     def _held_part(rec, work, G):  # pragma: no cover - compiled
         # G: the loads' coefficients of the state features at the held inputs z[HELD_FROM:]
         # (the fin mixes), rebuilt only when those differ from the ones it was built for (bit
-        # for bit: a signed zero or a NaN rebuilds), so the four RK4 stages of a step build it
-        # once; the result never depends on whether it was rebuilt (the same arithmetic)
-        same = work[W_KEY + 4] == 1.0
+        # for bit: a signed zero or a NaN rebuilds; the key is NaN until the first build), so the
+        # four RK4 stages of a step build it once; the result never depends on whether it was
+        # rebuilt (the same arithmetic)
+        same = True
         for i in range(4):
             v = work[W_Z + HELD_FROM + i]
             k = work[W_KEY + i]
             if not (v == k and math.copysign(1.0, v) == math.copysign(1.0, k)):
                 same = False
         if not same:
-            work[W_KEY + 4] = 0.0
             _rebuild(rec.plan, rec.idx, rec.coef, work, G)
             for i in range(4):
                 work[W_KEY + i] = work[W_Z + HELD_FROM + i]
-            work[W_KEY + 4] = 1.0
 
     @njit(cache=True, inline="always")
     def _env_flow_into(rec, x, u, w):  # pragma: no cover - compiled
@@ -229,6 +228,7 @@ with kernel_cache():
     def _env_rows(rec, X, U, A, V, out, lo, hi):  # pragma: no cover - compiled
         # rows lo..hi-1 with work buffers of their own; air and vehicle rows (1, .) broadcast
         work = np.zeros(rec.work.size)
+        work[W_KEY:W_KEY + 4] = np.nan   # as the record's: G's moving columns not built yet
         G = rec.G.copy()                 # the fixed columns (the moving ones built at row lo)
         for i in range(lo, hi):
             _env_rate_buf(rec, X[i], U[i], A[i if A.shape[0] > 1 else 0], V[i if V.shape[0] > 1 else 0],

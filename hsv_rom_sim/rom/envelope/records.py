@@ -24,9 +24,10 @@ HELD_FROM = 11
 #: omega, zeta, M_gen, h0, S_ref, l_ref), the atmosphere's 3 layers (3, 4) and the fin mix (4, 4)
 #: row-major, the polynomial-input map center and inv_hw (15 each).
 P_PRM, P_LAY, P_HMIX, P_CENTER, P_IHW, P_SIZE = 0, 12, 24, 40, 55, 70
-#: Offsets in ``work`` (float64, a work buffer): the fin mixes the held part was built for (4) and
-#: 1.0 once built (W_KEY + 4), z (15), the loads cl (8), the state features (Es), the held (Ef).
-W_KEY, W_Z, W_CL, W_FEAT = 0, 5, 20, 28
+#: Offsets in ``work`` (float64, a work buffer): the fin mixes the held part was built for (4; NaN
+#: until it is built, which no fins equal), z (15), the loads cl (8), the state features (Es), the
+#: held (Ef).
+W_KEY, W_Z, W_CL, W_FEAT = 0, 4, 19, 27
 #: The header of ``idx`` (int64): Es, Ef, k0, k1, where o (k0 + k1: the loads the classes fill)
 #: starts, and per class c (0, 1) where its ga, its bk (B, 2) start, B, where its tb (T)
 #: starts in idx and its coefficients (T, k) in ``coef``.
@@ -119,9 +120,11 @@ def env_rate(prm: np.ndarray, lay: np.ndarray, hmix: np.ndarray, center: np.ndar
     for a, Cs in static:
         G[r0:r0 + Cs.shape[1], a] = Cs.T
         r0 += Cs.shape[1]
+    work = np.zeros(W_FEAT + Es + Ef)
+    work[W_KEY:W_KEY + 4] = np.nan                      # G's moving columns not built yet
     return EnvRate(np.concatenate(par), np.concatenate([t[3].ravel() for t in terms]),
                    np.concatenate(parts).astype(np.int64), np.concatenate([splan, fplan]),
-                   np.zeros(W_FEAT + Es + Ef), G, np.zeros(9), np.zeros(0))
+                   work, G, np.zeros(9), np.zeros(0))
 
 
 def held_key(rec: Any) -> np.ndarray:
